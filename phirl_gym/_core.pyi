@@ -1,0 +1,174 @@
+"""Type stubs of ``phirl_gym._core``, the Rust core (rust/python.rs).
+
+Arrays go in as numpy arrays of any float dtype and layout (they are converted to contiguous float32
+once per call) and come out as float32 arrays. Every error is one of :mod:`phirl_gym.errors`.
+Long calls release the GIL.
+
+Math (ARCHITECTURE.md section 3): inputs are normalised ``ŝ = (s - mean) / sqrt(var + 1e-8)``;
+``g(ŝ)`` is the reward MLP, ``h(ŝ)`` the potential MLP and
+``f(s, a, s') = g(ŝ) + gamma * (1 - terminated) * h(ŝ') - h(ŝ)``.
+"""
+
+from collections.abc import Sequence
+from os import PathLike
+
+import numpy as np
+import numpy.typing as npt
+
+from phirl_gym.config import TrainerConfig
+
+_F32 = npt.NDArray[np.float32]
+_ArrayLike = npt.ArrayLike
+
+FORMAT_VERSION: int
+"""Version of the safetensors model format this build writes and reads."""
+
+class RewardNet:
+    """AIRL state-only shaped reward net: reward MLP ``g``, potential MLP ``h``, frozen input normaliser.
+
+    Tensors follow a torch ``nn.Sequential`` state dict: ``reward.0.weight`` (shape ``(out, in)``),
+    ``reward.0.bias``, ``reward.2.weight``, ..., ``potential.0.weight``, ..., ``obs_mean``, ``obs_var``.
+    Pickles by value (safetensors bytes), so it can be sent to subprocess environments.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: Sequence[int] = (256, 256),
+        gamma: float = 0.99,
+        seed: int = 0,
+        obs_keys: Sequence[str] | None = None,
+    ) -> None:
+        """A freshly initialised net (torch-default uniform init, deterministic in ``seed``)."""
+    @property
+    def obs_dim(self) -> int:
+        """Width of one observation."""
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        """Hidden layer widths of both MLPs."""
+    @property
+    def gamma(self) -> float:
+        """Discount used in ``f``."""
+    @property
+    def obs_keys(self) -> list[str] | None:
+        """Names of the observation keys the net was trained on, in order (None if unknown)."""
+    @property
+    def obs_mean(self) -> _F32:
+        """Normaliser mean, shape ``(obs_dim,)`` (a copy)."""
+    @property
+    def obs_var(self) -> _F32:
+        """Normaliser variance, shape ``(obs_dim,)`` (a copy)."""
+    def reward(self, obs: _ArrayLike) -> _F32:
+        """Disentangled reward ``g(ŝ)``: ``(N, obs_dim)`` -> ``(N,)``."""
+    def potential(self, obs: _ArrayLike) -> _F32:
+        """Potential ``h(ŝ)``: ``(N, obs_dim)`` -> ``(N,)``."""
+    def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
+        """Shaped reward ``f``: obs and next_obs ``(N, obs_dim)``, terminated ``(N,)`` (bool or 0/1)."""
+    def state_dict(self) -> dict[str, _F32]:
+        """Every tensor by its torch name (copies)."""
+    def save(self, path: str | PathLike[str]) -> None:
+        """Write a safetensors file atomically (temporary file in the same folder, then rename)."""
+    @staticmethod
+    def load(path: str | PathLike[str]) -> RewardNet:
+        """Read a file written by :meth:`save` or :meth:`Trainer.save` (trainer state is ignored)."""
+    def to_bytes(self) -> bytes:
+        """The safetensors file content."""
+    @staticmethod
+    def from_bytes(data: bytes) -> RewardNet:
+        """Inverse of :meth:`to_bytes`."""
+    def __reduce__(self) -> tuple[object, tuple[bytes]]: ...
+
+class Transitions:
+    """A validated batch of transitions ``(s, a, s')`` with the policy's ``log π(a|s)``.
+
+    Raises ShapeError on mismatched batch sizes or widths, InvalidValueError on NaN/Inf, and refuses
+    empty batches.
+    """
+
+    def __init__(
+        self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike, log_pi: _ArrayLike
+    ) -> None: ...
+    def __len__(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+
+class AnnotatedDemo:
+    """One demo with progress annotations at segment boundaries.
+
+    Args:
+        states: ``(T + 1, obs_dim)``: every state of the demo including the final one (``next_obs`` of
+            the last step), so boundary ``b`` indexes ``states[b]``.
+        boundaries: ``(K + 1,)`` integers ``0 <= b_0 < b_1 < ... < b_K <= T``; segment k covers steps
+            ``b_{k-1} .. b_k - 1``.
+        progress: ``(K + 1,)`` progress in [0, 100] at each boundary state.
+    """
+
+    def __init__(self, states: _ArrayLike, boundaries: _ArrayLike, progress: _ArrayLike) -> None: ...
+    @property
+    def n_segments(self) -> int: ...
+    @property
+    def n_states(self) -> int: ...
+    @property
+    def final_progress(self) -> float: ...
+
+class Trainer:
+    """Owns a RewardNet, two Adam states (discriminator, shaping), the normaliser and a seeded RNG.
+
+    One round (``train_round``) runs ``n_disc`` discriminator steps on minibatches drawn from the
+    given demonstration and policy transitions, then ``n_shape`` shaping steps on the annotated demos.
+    Its whole state saves to and restores from one safetensors file exactly.
+    """
+
+    def __init__(
+        self, obs_dim: int, config: TrainerConfig | None = None, obs_keys: Sequence[str] | None = None
+    ) -> None: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def config(self) -> TrainerConfig:
+        """A copy of the config the trainer was built with."""
+    @property
+    def n_annotated(self) -> int:
+        """Number of annotated demos held."""
+    @property
+    def n_rounds(self) -> int:
+        """Rounds run so far."""
+    def add_annotated_demos(self, demos: Sequence[AnnotatedDemo]) -> None:
+        """Hand annotated demos to the trainer (kept in Rust; may be called again to add more)."""
+    def train_round(self, expert: Transitions, policy: Transitions) -> dict[str, float]:
+        """One round; returns means over its steps of every metric (see ``discriminator_step`` and
+        ``shaping_step``) plus ``n_disc_steps`` and ``n_shape_steps``."""
+    def discriminator_step(self, expert: Transitions, policy: Transitions) -> dict[str, float]:
+        """Update the normaliser with all four observation sets, then one Adam step on exactly this batch.
+
+        Returns ``disc_loss``, ``disc_acc_expert`` (share of demo logits > 0) and ``disc_acc_policy``
+        (share of policy logits < 0), computed before the step.
+        """
+    def shaping_step(self, demo_indices: Sequence[int] | None = None) -> dict[str, float]:
+        """One Adam step on the weighted shaping loss over the given demos (default: a random sample of
+        ``demos_per_step``). Returns ``loss_r``, ``loss_rr``, ``loss_phi``, ``loss_rank`` (unweighted)
+        and ``loss_shape`` (weighted sum), computed before the step."""
+    def discriminator_gradients(
+        self, expert: Transitions, policy: Transitions
+    ) -> tuple[dict[str, float], dict[str, _F32]]:
+        """Loss metrics and the gradient of every parameter by torch name; nothing is updated."""
+    def shaping_gradients(
+        self, demo_indices: Sequence[int]
+    ) -> tuple[dict[str, float], dict[str, _F32]]:
+        """Loss metrics and the gradient of the weighted shaping loss; nothing is updated."""
+    def reward_net(self) -> RewardNet:
+        """A snapshot copy of the current net (normaliser frozen at its current statistics)."""
+    def reward(self, obs: _ArrayLike) -> _F32:
+        """``g`` of the current net, without taking a snapshot."""
+    def potential(self, obs: _ArrayLike) -> _F32:
+        """``h`` of the current net."""
+    def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
+        """``f`` of the current net."""
+    def state_dict(self) -> dict[str, _F32]:
+        """Net tensors plus optimiser moments (``disc_adam.m.<name>``, ``disc_adam.v.<name>``,
+        ``shape_adam.m.<name>``, ...) and ``obs_count``."""
+    def save(self, path: str | PathLike[str]) -> None:
+        """Write the full trainer state atomically (a superset of a RewardNet file)."""
+    @staticmethod
+    def load(path: str | PathLike[str]) -> Trainer:
+        """Restore a trainer saved by :meth:`save`, bit for bit (weights, moments, normaliser, RNG)."""

@@ -1,0 +1,98 @@
+"""Configuration of the PHIRL reward trainer."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from phirl_gym.errors import ConfigError
+
+
+@dataclass
+class TrainerConfig:
+    """Hyper-parameters of :class:`phirl_gym.Trainer` (reward net, optimisers, AIRL and shaping losses).
+
+    The Rust core reads these fields by name. ``method="airl"`` in the training loop is this config with
+    every shaping weight set to 0 (see :meth:`airl`).
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of both the reward MLP g(s) and the potential MLP h(s)."""
+    gamma: float = 0.99
+    """Discount in f(s, a, s') = g(s) + gamma * (1 - terminated) * h(s') - h(s)."""
+    seed: int = 0
+    """Seed of the weight initialisation and of the trainer's minibatch / demo sampling."""
+    normalize_obs: bool = True
+    """Keep running mean/variance of every observation the discriminator sees and normalise inputs."""
+    disc_lr: float = 3e-4
+    """Adam learning rate of the discriminator steps."""
+    shape_lr: float = 3e-4
+    """Adam learning rate of the progress-shaping steps (a separate Adam state)."""
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    """Adam (beta1, beta2)."""
+    adam_eps: float = 1e-8
+    """Adam epsilon."""
+    weight_decay: float = 0.0
+    """L2 weight decay added to the gradient (torch.optim.Adam semantics)."""
+    n_disc: int = 1
+    """Discriminator steps per round."""
+    n_shape: int = 1
+    """Shaping steps per round (skipped when every shaping weight is 0)."""
+    disc_batch_size: int = 256
+    """Transitions drawn from each of the demonstration and policy sets per discriminator step
+    (without replacement; the whole set when it is smaller or when this is 0)."""
+    label_smoothing: float = 0.0
+    """Soft labels for the discriminator: targets become 1 - eps/2 (demos) and eps/2 (policy)."""
+    demos_per_step: int = 8
+    """Annotated demos sampled (without replacement) for each shaping step."""
+    w_r: float = 1.0
+    """Weight of eq. 5, positive progress -> positive reward. 0 switches it off."""
+    w_rr: float = 1.0
+    """Weight of eq. 6, more progress -> more reward (segment pairs of one demo)."""
+    w_phi: float = 1.0
+    """Weight of eq. 7, high progress -> high potential (boundary pairs of one demo)."""
+    w_rank: float = 1.0
+    """Weight of eq. 8, successful demos out-earn failed ones (hinge on demo returns)."""
+    progress_scale: float = 10.0
+    """kappa: each loss is minimised when a segment's return equals kappa * (progress delta / 100)."""
+    success_threshold: float = 90.0
+    """A demo whose final progress is at least this counts as successful in eq. 8."""
+    rank_margin: float = 0.0
+    """Margin of the eq. 8 hinge."""
+
+    @classmethod
+    def airl(cls, **overrides: Any) -> TrainerConfig:
+        """Plain AIRL: the same trainer with every shaping weight 0."""
+        weights = {"w_r": 0.0, "w_rr": 0.0, "w_phi": 0.0, "w_rank": 0.0}
+        return cls(**{**weights, **overrides})
+
+    @property
+    def shaping_enabled(self) -> bool:
+        """Whether any progress-shaping loss has a non-zero weight."""
+        return any(w != 0.0 for w in (self.w_r, self.w_rr, self.w_phi, self.w_rank))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict of every field."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainerConfig:
+        """Build from a dict, refusing unknown fields by name."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"unknown TrainerConfig field(s): {', '.join(unknown)}")
+        values = dict(data)
+        for key in ("hidden", "adam_betas"):
+            if key in values:
+                values[key] = tuple(values[key])
+        return cls(**values)
+
+    def to_json(self) -> str:
+        """The config as a JSON string (stored in trainer checkpoints)."""
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+
+__all__ = ["TrainerConfig"]

@@ -1,0 +1,252 @@
+//! The AIRL discriminator (eq. 2-3): `logit = f(s, a, s') − log π(a|s)`, binary cross-entropy with
+//! label 1 for demonstration transitions and 0 for policy transitions.
+
+use ndarray::{concatenate, Array1, Array2, Axis};
+
+use crate::error::Result;
+use crate::reward::{check_finite, check_same_len, NetParams, RewardNet};
+use crate::{shape_err, value_err};
+
+/// A validated batch of transitions with the policy's log-likelihood of each action.
+#[derive(Clone, Debug)]
+pub struct Batch {
+    pub obs: Array2<f32>,
+    pub next_obs: Array2<f32>,
+    pub terminated: Array1<f32>,
+    pub log_pi: Array1<f32>,
+}
+
+impl Batch {
+    pub fn new(
+        obs: Array2<f32>,
+        next_obs: Array2<f32>,
+        terminated: Array1<f32>,
+        log_pi: Array1<f32>,
+    ) -> Result<Self> {
+        let n = obs.nrows();
+        if n == 0 {
+            return Err(value_err!("empty batch: obs has no rows"));
+        }
+        if next_obs.ncols() != obs.ncols() {
+            return Err(shape_err!(
+                "next_obs has width {} but obs has width {}",
+                next_obs.ncols(),
+                obs.ncols()
+            ));
+        }
+        check_same_len(
+            n,
+            &[
+                ("next_obs", next_obs.nrows()),
+                ("terminated", terminated.len()),
+                ("log_pi", log_pi.len()),
+            ],
+        )?;
+        check_finite("obs", obs.iter())?;
+        check_finite("next_obs", next_obs.iter())?;
+        check_finite("log_pi", log_pi.iter())?;
+        if let Some(bad) = terminated.iter().find(|&&d| d != 0.0 && d != 1.0) {
+            return Err(value_err!(
+                "terminated must be 0 or 1 (or bool), found {bad}"
+            ));
+        }
+        Ok(Batch {
+            obs,
+            next_obs,
+            terminated,
+            log_pi,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.obs.nrows()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.obs.ncols()
+    }
+
+    /// The rows at `indices`.
+    pub fn select(&self, indices: &[usize]) -> Batch {
+        Batch {
+            obs: self.obs.select(Axis(0), indices),
+            next_obs: self.next_obs.select(Axis(0), indices),
+            terminated: self.terminated.select(Axis(0), indices),
+            log_pi: self.log_pi.select(Axis(0), indices),
+        }
+    }
+}
+
+/// Loss and accuracies of one discriminator evaluation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DiscMetrics {
+    pub loss: f64,
+    /// Share of demonstration logits > 0.
+    pub acc_expert: f64,
+    /// Share of policy logits < 0.
+    pub acc_policy: f64,
+}
+
+/// `softplus(x) − t·x`: binary cross-entropy of logit `x` against the soft target `t`.
+pub fn bce_with_logits(target: f32, x: f32) -> f64 {
+    let x = x as f64;
+    x.max(0.0) + (-x.abs()).exp().ln_1p() - target as f64 * x
+}
+
+pub fn sigmoid(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// Discriminator loss `½·mean_demo BCE(1 − ε/2, logit) + ½·mean_policy BCE(ε/2, logit)` (balanced even
+/// when the halves differ in size). Adds its gradient to `grads` when given.
+pub fn discriminator_loss(
+    net: &RewardNet,
+    expert: &Batch,
+    policy: &Batch,
+    label_smoothing: f32,
+    grads: Option<&mut NetParams>,
+) -> Result<DiscMetrics> {
+    for (name, batch) in [("expert", expert), ("policy", policy)] {
+        if batch.obs_dim() != net.obs_dim {
+            return Err(shape_err!(
+                "{name} transitions have obs width {} but the net expects {}",
+                batch.obs_dim(),
+                net.obs_dim
+            ));
+        }
+    }
+    let (n_e, n_p) = (expert.len(), policy.len());
+    let n = n_e + n_p;
+    let obs = net.normalize(&concatenate![Axis(0), expert.obs, policy.obs].view());
+    let next_obs = net.normalize(&concatenate![Axis(0), expert.next_obs, policy.next_obs].view());
+    let terminated = concatenate![Axis(0), expert.terminated, policy.terminated];
+    let log_pi = concatenate![Axis(0), expert.log_pi, policy.log_pi];
+    let h_input = concatenate![Axis(0), obs, next_obs];
+
+    let (g, g_cache) = net.params.reward.forward_train(obs);
+    let (h, h_cache) = net.params.potential.forward_train(h_input);
+    let gamma = net.gamma;
+
+    let (mut loss, mut correct_e, mut correct_p) = (0.0f64, 0usize, 0usize);
+    let mut d_logit = Array1::<f32>::zeros(n);
+    for i in 0..n {
+        let logit = g[i] + gamma * (1.0 - terminated[i]) * h[n + i] - h[i] - log_pi[i];
+        let (target, weight) = if i < n_e {
+            correct_e += usize::from(logit > 0.0);
+            (1.0 - 0.5 * label_smoothing, 0.5 / n_e as f32)
+        } else {
+            correct_p += usize::from(logit < 0.0);
+            (0.5 * label_smoothing, 0.5 / n_p as f32)
+        };
+        loss += weight as f64 * bce_with_logits(target, logit);
+        d_logit[i] = weight * (sigmoid(logit) - target);
+    }
+
+    if let Some(grads) = grads {
+        let mut d_h = Array1::<f32>::zeros(2 * n);
+        for i in 0..n {
+            d_h[i] = -d_logit[i];
+            d_h[n + i] = gamma * (1.0 - terminated[i]) * d_logit[i];
+        }
+        net.params
+            .reward
+            .backward(&g_cache, &d_logit.view(), &mut grads.reward);
+        net.params
+            .potential
+            .backward(&h_cache, &d_h.view(), &mut grads.potential);
+    }
+    Ok(DiscMetrics {
+        loss,
+        acc_expert: correct_e as f64 / n_e as f64,
+        acc_policy: correct_p as f64 / n_p as f64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_util::{assert_gradients_match_finite_differences, random_batch};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut net = RewardNet::new(4, &[6, 5], 0.9, 1, None).expect("valid");
+        net.norm.update(&random_batch(20, 4, &mut rng).obs.view());
+        let expert = random_batch(7, 4, &mut rng);
+        let policy = random_batch(5, 4, &mut rng);
+        assert_gradients_match_finite_differences(&mut net, |net, grads| {
+            discriminator_loss(net, &expert, &policy, 0.2, grads)
+                .expect("valid")
+                .loss
+        });
+    }
+
+    #[test]
+    fn known_value_for_zero_logits() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let mut net = RewardNet::new(3, &[4], 0.99, 0, None).expect("valid");
+        for s in net.params.slices_mut() {
+            s.fill(0.0);
+        }
+        let mut expert = random_batch(4, 3, &mut rng);
+        expert.log_pi.fill(0.0);
+        let mut policy = random_batch(6, 3, &mut rng);
+        policy.log_pi.fill(0.0);
+        let m = discriminator_loss(&net, &expert, &policy, 0.0, None).expect("valid");
+        assert!((m.loss - std::f64::consts::LN_2).abs() < 1e-6);
+        assert_eq!((m.acc_expert, m.acc_policy), (0.0, 0.0));
+        // log π = +1 on policy and −1 on demos: every logit is classified right.
+        expert.log_pi.fill(-1.0);
+        policy.log_pi.fill(1.0);
+        let m = discriminator_loss(&net, &expert, &policy, 0.0, None).expect("valid");
+        assert_eq!((m.acc_expert, m.acc_policy), (1.0, 1.0));
+        assert!((m.loss - (1.0f64 + (-1.0f64).exp()).ln()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn invalid_batches_are_rejected() {
+        let obs = Array2::<f32>::zeros((3, 2));
+        let ok = Batch::new(obs.clone(), obs.clone(), Array1::zeros(3), Array1::zeros(3));
+        assert!(ok.is_ok());
+        assert!(Batch::new(obs.clone(), obs.clone(), Array1::zeros(2), Array1::zeros(3)).is_err());
+        assert!(Batch::new(
+            obs.clone(),
+            Array2::zeros((3, 3)),
+            Array1::zeros(3),
+            Array1::zeros(3)
+        )
+        .is_err());
+        assert!(Batch::new(
+            obs.clone(),
+            obs.clone(),
+            Array1::from_elem(3, 0.5),
+            Array1::zeros(3)
+        )
+        .is_err());
+        assert!(Batch::new(
+            obs.clone(),
+            obs.clone(),
+            Array1::zeros(3),
+            Array1::from_elem(3, f32::NAN)
+        )
+        .is_err());
+        assert!(Batch::new(
+            Array2::zeros((0, 2)),
+            Array2::zeros((0, 2)),
+            Array1::zeros(0),
+            Array1::zeros(0)
+        )
+        .is_err());
+    }
+}

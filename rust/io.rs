@@ -1,0 +1,420 @@
+//! safetensors files: a reward net (`phirl_gym.reward_net`) or a whole trainer (`phirl_gym.trainer`).
+//!
+//! Tensor names follow a torch `nn.Sequential` state dict (`reward.0.weight`, ..., `potential.0.weight`,
+//! ..., `obs_mean`, `obs_var`); metadata holds `format`, `format_version`, `gamma`, `hidden`, `obs_dim` and
+//! `obs_keys`. Trainer files add `obs_count`, the Adam moments (`disc_adam.m.<name>`, `disc_adam.v.<name>`,
+//! `shape_adam.m.<name>`, `shape_adam.v.<name>`) and metadata for the config, Adam steps, RNG and rounds.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::Path;
+
+use ndarray::Array1;
+use rand_chacha::ChaCha8Rng;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::SafeTensorError;
+
+use crate::error::{CoreError, Result};
+use crate::file_err;
+use crate::nn::RunningNorm;
+use crate::reward::{NetParams, RewardNet};
+use crate::trainer::{Optimizer, Trainer, TrainerConfig};
+
+pub const FORMAT_VERSION: u32 = 1;
+const NET_FORMAT: &str = "phirl_gym.reward_net";
+const TRAINER_FORMAT: &str = "phirl_gym.trainer";
+
+/// An owned tensor ready to serialise.
+struct OwnedTensor {
+    name: String,
+    dtype: Dtype,
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+}
+
+fn f32_tensor(name: String, shape: Vec<usize>, data: &[f32]) -> OwnedTensor {
+    let bytes = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    OwnedTensor {
+        name,
+        dtype: Dtype::F32,
+        shape,
+        bytes,
+    }
+}
+
+fn params_tensors(prefix: &str, params: &NetParams) -> Vec<OwnedTensor> {
+    params
+        .named_tensors()
+        .into_iter()
+        .map(|(name, shape, data)| f32_tensor(format!("{prefix}{name}"), shape, data))
+        .collect()
+}
+
+fn net_tensors(net: &RewardNet) -> Vec<OwnedTensor> {
+    let mut out = params_tensors("", &net.params);
+    out.push(f32_tensor(
+        "obs_mean".into(),
+        vec![net.obs_dim],
+        net.norm.mean.as_slice().unwrap_or(&net.norm.mean.to_vec()),
+    ));
+    out.push(f32_tensor(
+        "obs_var".into(),
+        vec![net.obs_dim],
+        net.norm.var.as_slice().unwrap_or(&net.norm.var.to_vec()),
+    ));
+    out
+}
+
+fn net_metadata(net: &RewardNet, format: &str) -> HashMap<String, String> {
+    let obs_keys = serde_json::to_string(&net.obs_keys).unwrap_or_else(|_| "null".into());
+    HashMap::from([
+        ("format".into(), format.into()),
+        ("format_version".into(), FORMAT_VERSION.to_string()),
+        ("gamma".into(), net.gamma.to_string()),
+        (
+            "hidden".into(),
+            serde_json::to_string(&net.hidden).unwrap_or_default(),
+        ),
+        ("obs_dim".into(), net.obs_dim.to_string()),
+        ("obs_keys".into(), obs_keys),
+    ])
+}
+
+fn serialize(tensors: &[OwnedTensor], metadata: HashMap<String, String>) -> Result<Vec<u8>> {
+    let views = tensors
+        .iter()
+        .map(|t| {
+            Ok((
+                t.name.clone(),
+                TensorView::new(t.dtype, t.shape.clone(), &t.bytes)?,
+            ))
+        })
+        .collect::<std::result::Result<Vec<_>, SafeTensorError>>()
+        .map_err(|e| file_err!("cannot build tensors for saving: {e}"))?;
+    safetensors::tensor::serialize(views, Some(metadata))
+        .map_err(|e| file_err!("cannot serialise model: {e}"))
+}
+
+pub fn net_to_bytes(net: &RewardNet) -> Result<Vec<u8>> {
+    serialize(&net_tensors(net), net_metadata(net, NET_FORMAT))
+}
+
+pub fn trainer_to_bytes(trainer: &Trainer) -> Result<Vec<u8>> {
+    let net = &trainer.net;
+    let mut tensors = net_tensors(net);
+    tensors.push(OwnedTensor {
+        name: "obs_count".into(),
+        dtype: Dtype::F64,
+        shape: vec![1],
+        bytes: net.norm.count.to_le_bytes().to_vec(),
+    });
+    for (prefix, opt) in [
+        ("disc_adam", &trainer.disc_opt),
+        ("shape_adam", &trainer.shape_opt),
+    ] {
+        tensors.extend(params_tensors(&format!("{prefix}.m."), &opt.m));
+        tensors.extend(params_tensors(&format!("{prefix}.v."), &opt.v));
+    }
+    let mut meta = net_metadata(net, TRAINER_FORMAT);
+    let rng = &trainer.rng;
+    meta.insert("trainer_config".into(), trainer.config.to_json());
+    meta.insert(
+        "disc_adam_step".into(),
+        trainer.disc_opt.adam.step.to_string(),
+    );
+    meta.insert(
+        "shape_adam_step".into(),
+        trainer.shape_opt.adam.step.to_string(),
+    );
+    meta.insert("n_rounds".into(), trainer.n_rounds.to_string());
+    meta.insert(
+        "rng_seed".into(),
+        rng.get_seed().iter().map(|b| format!("{b:02x}")).collect(),
+    );
+    meta.insert("rng_stream".into(), rng.get_stream().to_string());
+    meta.insert("rng_word_pos".into(), rng.get_word_pos().to_string());
+    serialize(&tensors, meta)
+}
+
+/// Writes `bytes` to a temporary file beside `path`, syncs it, then renames it over `path`.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let io_err = |source| CoreError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| file_err!("'{}' is not a file path", path.display()))?;
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp-{}",
+        file_name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(io_err)
+}
+
+pub fn read_file(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|source| CoreError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// A parsed file with error messages that name it.
+struct Parsed<'a> {
+    tensors: SafeTensors<'a>,
+    meta: HashMap<String, String>,
+    source: &'a str,
+}
+
+impl<'a> Parsed<'a> {
+    fn new(bytes: &'a [u8], source: &'a str) -> Result<Self> {
+        let tensors = SafeTensors::deserialize(bytes).map_err(|e| {
+            file_err!("{source}: not a readable safetensors file (truncated or corrupt?): {e}")
+        })?;
+        let (_, header) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| file_err!("{source}: unreadable header: {e}"))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        Ok(Parsed {
+            tensors,
+            meta,
+            source,
+        })
+    }
+
+    fn meta(&self, key: &str) -> Result<&str> {
+        self.meta
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| file_err!("{}: metadata lacks '{key}'", self.source))
+    }
+
+    fn parse<T: std::str::FromStr>(&self, key: &str) -> Result<T> {
+        let text = self.meta(key)?;
+        text.parse().map_err(|_| {
+            file_err!(
+                "{}: metadata '{key}' has an invalid value '{text}'",
+                self.source
+            )
+        })
+    }
+
+    fn json<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T> {
+        let text = self.meta(key)?;
+        serde_json::from_str(text).map_err(|_| {
+            file_err!(
+                "{}: metadata '{key}' has an invalid value '{text}'",
+                self.source
+            )
+        })
+    }
+
+    fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<TensorView<'a>> {
+        let view = self
+            .tensors
+            .tensor(name)
+            .map_err(|_| file_err!("{}: missing tensor '{name}'", self.source))?;
+        if view.dtype() != dtype {
+            return Err(file_err!(
+                "{}: tensor '{name}' has dtype {:?}, expected {dtype:?}",
+                self.source,
+                view.dtype()
+            ));
+        }
+        if view.shape() != shape {
+            return Err(file_err!(
+                "{}: tensor '{name}' has shape {:?}, expected {shape:?}",
+                self.source,
+                view.shape()
+            ));
+        }
+        Ok(view)
+    }
+
+    fn floats(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
+        let view = self.raw(name, Dtype::F32, shape)?;
+        let values: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(file_err!(
+                "{}: tensor '{name}' contains NaN or Inf",
+                self.source
+            ));
+        }
+        Ok(values)
+    }
+
+    /// Fills `into` (whose shape is the expected one) with the tensors named `prefix` + its names.
+    fn fill_params(&self, prefix: &str, into: &mut NetParams) -> Result<()> {
+        let expected: Vec<(String, Vec<usize>)> = into
+            .named_tensors()
+            .into_iter()
+            .map(|(n, s, _)| (n, s))
+            .collect();
+        for ((name, shape), slot) in expected.iter().zip(into.slices_mut()) {
+            slot.copy_from_slice(&self.floats(&format!("{prefix}{name}"), shape)?);
+        }
+        Ok(())
+    }
+}
+
+fn net_from_parsed(file: &Parsed, formats: &[&str]) -> Result<RewardNet> {
+    let format = file.meta("format")?;
+    if !formats.contains(&format) {
+        return Err(file_err!(
+            "{}: format '{format}' is not one of {formats:?}",
+            file.source
+        ));
+    }
+    let version: u32 = file.parse("format_version")?;
+    if version != FORMAT_VERSION {
+        return Err(file_err!(
+            "{}: unknown format_version {version} (this build reads version {FORMAT_VERSION})",
+            file.source
+        ));
+    }
+    let obs_dim: usize = file.parse("obs_dim")?;
+    let gamma: f32 = file.parse("gamma")?;
+    let hidden: Vec<usize> = file.json("hidden")?;
+    let obs_keys: Option<Vec<String>> = file.json("obs_keys")?;
+    let mut net = RewardNet::new(obs_dim, &hidden, gamma, 0, obs_keys)
+        .map_err(|e| file_err!("{}: invalid architecture in metadata: {e}", file.source))?;
+    file.fill_params("", &mut net.params)?;
+    let mean = file.floats("obs_mean", &[obs_dim])?;
+    let var = file.floats("obs_var", &[obs_dim])?;
+    if var.iter().any(|&v| v < 0.0) {
+        return Err(file_err!(
+            "{}: tensor 'obs_var' has negative entries",
+            file.source
+        ));
+    }
+    net.norm = RunningNorm {
+        mean: Array1::from(mean),
+        var: Array1::from(var),
+        count: 0.0,
+    };
+    Ok(net)
+}
+
+/// Reads a reward net from a reward-net or trainer file; `source` names it in errors.
+pub fn net_from_bytes(bytes: &[u8], source: &str) -> Result<RewardNet> {
+    net_from_parsed(&Parsed::new(bytes, source)?, &[NET_FORMAT, TRAINER_FORMAT])
+}
+
+pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<Trainer> {
+    let file = Parsed::new(bytes, source)?;
+    let net = net_from_parsed(&file, &[TRAINER_FORMAT])?;
+    let config = TrainerConfig::from_json(file.meta("trainer_config")?)
+        .map_err(|e| file_err!("{source}: {e}"))?;
+    if config.hidden != net.hidden || (config.gamma - net.gamma).abs() > 0.0 {
+        return Err(file_err!(
+            "{source}: trainer_config disagrees with the net's hidden/gamma metadata"
+        ));
+    }
+    let mut trainer = Trainer::new(net.obs_dim, config, net.obs_keys.clone())
+        .map_err(|e| file_err!("{source}: {e}"))?;
+    let count = file.raw("obs_count", Dtype::F64, &[1])?.data();
+    let count = f64::from_le_bytes(
+        count
+            .try_into()
+            .map_err(|_| file_err!("{source}: tensor 'obs_count' is malformed"))?,
+    );
+    trainer.net = net;
+    trainer.net.norm.count = count;
+    for (prefix, opt, step_key) in [
+        ("disc_adam", &mut trainer.disc_opt, "disc_adam_step"),
+        ("shape_adam", &mut trainer.shape_opt, "shape_adam_step"),
+    ] {
+        let Optimizer { adam, m, v } = opt;
+        file.fill_params(&format!("{prefix}.m."), m)?;
+        file.fill_params(&format!("{prefix}.v."), v)?;
+        adam.step = file.parse(step_key)?;
+    }
+    trainer.n_rounds = file.parse("n_rounds")?;
+    let seed_hex = file.meta("rng_seed")?;
+    let seed = parse_seed(seed_hex)
+        .ok_or_else(|| file_err!("{source}: metadata 'rng_seed' is not 64 hex digits"))?;
+    let mut rng: ChaCha8Rng = rand::SeedableRng::from_seed(seed);
+    rng.set_stream(file.parse("rng_stream")?);
+    rng.set_word_pos(file.parse("rng_word_pos")?);
+    trainer.rng = rng;
+    Ok(trainer)
+}
+
+fn parse_seed(hex: &str) -> Option<[u8; 32]> {
+    if hex.len() != 64 || !hex.is_ascii() {
+        return None;
+    }
+    let mut seed = [0u8; 32];
+    for (i, byte) in seed.iter_mut().enumerate() {
+        *byte = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()?;
+    }
+    Some(seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_util::random_batch;
+    use crate::trainer::tests::trainer_with_demos;
+    use rand::SeedableRng;
+
+    #[test]
+    fn reward_net_round_trips() {
+        let mut net =
+            RewardNet::new(5, &[8, 4], 0.95, 3, Some(vec!["a".into(), "b".into()])).expect("valid");
+        net.norm.mean.fill(0.5);
+        let bytes = net_to_bytes(&net).expect("ok");
+        let back = net_from_bytes(&bytes, "mem").expect("ok");
+        assert_eq!(back.params, net.params);
+        assert_eq!(back.norm.mean, net.norm.mean);
+        assert_eq!(back.obs_keys, net.obs_keys);
+        assert_eq!(back.hidden, net.hidden);
+    }
+
+    #[test]
+    fn trainer_round_trips_exactly_and_continues_identically() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut a = trainer_with_demos(8);
+        let (e, p) = (random_batch(20, 3, &mut rng), random_batch(20, 3, &mut rng));
+        a.train_round(&e, &p).expect("ok");
+        let mut b = trainer_from_bytes(&trainer_to_bytes(&a).expect("ok"), "mem").expect("ok");
+        b.demos = a.demos.clone();
+        assert_eq!(b.net, a.net);
+        assert_eq!(b.disc_opt, a.disc_opt);
+        assert_eq!(b.shape_opt, a.shape_opt);
+        for _ in 0..3 {
+            a.train_round(&e, &p).expect("ok");
+            b.train_round(&e, &p).expect("ok");
+        }
+        assert_eq!(b.net, a.net);
+        assert_eq!(b.n_rounds, a.n_rounds);
+    }
+
+    #[test]
+    fn corrupt_files_are_errors() {
+        let net = RewardNet::new(3, &[4], 0.9, 0, None).expect("valid");
+        let bytes = net_to_bytes(&net).expect("ok");
+        assert!(net_from_bytes(&bytes[..bytes.len() - 7], "cut").is_err());
+        assert!(net_from_bytes(b"not a model at all", "junk").is_err());
+        assert!(net_from_bytes(&[], "empty").is_err());
+        assert!(trainer_from_bytes(&bytes, "net-only").is_err());
+        let text = format!(
+            "{:?}",
+            net_from_bytes(&bytes[..20], "cut.safetensors").expect_err("cut")
+        );
+        assert!(text.contains("cut.safetensors"));
+    }
+}

@@ -1,0 +1,20 @@
+//! phirl-core: the math of PHIRL (AIRL discriminator and progress shaping) in Rust.
+//!
+//! Modules go from math to bindings: `nn` (MLP, Adam, normaliser), `reward` (the AIRL shaped reward
+//! net), `airl` (discriminator loss), `shaping` (progress losses), `trainer` (one round of Algorithm 1),
+//! `io` (safetensors), `error`, and `python` (the only module that knows pyo3).
+
+pub mod error;
+
+pub mod airl;
+pub mod io;
+pub mod nn;
+pub mod reward;
+pub mod shaping;
+pub mod trainer;
+
+#[cfg(feature = "python")]
+mod python;
+
+#[cfg(test)]
+mod test_util;

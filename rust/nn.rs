@@ -1,0 +1,403 @@
+//! Dense ReLU MLPs with hand-written forward/backward, Adam, and a running input normaliser.
+//!
+//! Weights use torch's layout: a layer maps `x (B, in)` to `x · Wᵀ + b` with `W (out, in)`.
+
+use ndarray::{s, Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis, Zip};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+/// `c = alpha · a · b + beta · c`; the one place the matrix-multiply kernel is chosen.
+pub fn matmul(
+    alpha: f32,
+    a: &ArrayView2<f32>,
+    b: &ArrayView2<f32>,
+    beta: f32,
+    c: &mut ArrayViewMut2<f32>,
+) {
+    ndarray::linalg::general_mat_mul(alpha, a, b, beta, c);
+}
+
+/// One affine layer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dense {
+    /// `(out, in)`
+    pub weight: Array2<f32>,
+    /// `(out,)`
+    pub bias: Array1<f32>,
+}
+
+impl Dense {
+    /// torch.nn.Linear's default init: weight and bias uniform in ±1/sqrt(in).
+    fn init(n_in: usize, n_out: usize, rng: &mut ChaCha8Rng) -> Self {
+        let bound = 1.0 / (n_in as f32).sqrt();
+        let weight =
+            Array2::from_shape_simple_fn((n_out, n_in), || rng.random_range(-bound..bound));
+        let bias = Array1::from_shape_simple_fn(n_out, || rng.random_range(-bound..bound));
+        Dense { weight, bias }
+    }
+
+    fn zeros(n_in: usize, n_out: usize) -> Self {
+        Dense {
+            weight: Array2::zeros((n_out, n_in)),
+            bias: Array1::zeros(n_out),
+        }
+    }
+
+    /// `x · Wᵀ + b`.
+    fn forward(&self, x: &ArrayView2<f32>) -> Array2<f32> {
+        let mut y = Array2::from_shape_fn((x.nrows(), self.bias.len()), |(_, j)| self.bias[j]);
+        matmul(1.0, x, &self.weight.t(), 1.0, &mut y.view_mut());
+        y
+    }
+}
+
+/// A ReLU MLP with a scalar output: `in -> hidden... -> 1`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp {
+    pub layers: Vec<Dense>,
+}
+
+/// Layer inputs saved by [`Mlp::forward_train`] for the backward pass.
+pub struct MlpCache {
+    inputs: Vec<Array2<f32>>,
+}
+
+impl Mlp {
+    /// Sizes of every layer boundary: `[n_in, hidden..., 1]`.
+    pub fn sizes(n_in: usize, hidden: &[usize]) -> Vec<usize> {
+        let mut sizes = Vec::with_capacity(hidden.len() + 2);
+        sizes.push(n_in);
+        sizes.extend_from_slice(hidden);
+        sizes.push(1);
+        sizes
+    }
+
+    pub fn init(n_in: usize, hidden: &[usize], rng: &mut ChaCha8Rng) -> Self {
+        let sizes = Self::sizes(n_in, hidden);
+        let layers = sizes
+            .windows(2)
+            .map(|w| Dense::init(w[0], w[1], rng))
+            .collect();
+        Mlp { layers }
+    }
+
+    /// An all-zero MLP of the same shape (gradients, Adam moments).
+    pub fn zeros_like(&self) -> Self {
+        let layers = self
+            .layers
+            .iter()
+            .map(|l| Dense::zeros(l.weight.ncols(), l.weight.nrows()))
+            .collect();
+        Mlp { layers }
+    }
+
+    pub fn n_in(&self) -> usize {
+        self.layers[0].weight.ncols()
+    }
+
+    /// Output `(B,)` for input `(B, n_in)`.
+    pub fn forward(&self, x: &ArrayView2<f32>) -> Array1<f32> {
+        let mut a = self.layers[0].forward(x);
+        for layer in &self.layers[1..] {
+            a.mapv_inplace(relu);
+            a = layer.forward(&a.view());
+        }
+        a.remove_axis(Axis(1))
+    }
+
+    /// Like [`Mlp::forward`], keeping what the backward pass needs.
+    pub fn forward_train(&self, x: Array2<f32>) -> (Array1<f32>, MlpCache) {
+        let mut inputs = Vec::with_capacity(self.layers.len());
+        let mut a = self.layers[0].forward(&x.view());
+        inputs.push(x);
+        for layer in &self.layers[1..] {
+            a.mapv_inplace(relu);
+            let next = layer.forward(&a.view());
+            inputs.push(a);
+            a = next;
+        }
+        (a.remove_axis(Axis(1)), MlpCache { inputs })
+    }
+
+    /// Adds `∂L/∂θ` to `grads` given `∂L/∂output` (`(B,)`).
+    pub fn backward(&self, cache: &MlpCache, d_out: &ArrayView1<f32>, grads: &mut Mlp) {
+        let mut d_z = d_out.to_owned().insert_axis(Axis(1));
+        for (l, layer) in self.layers.iter().enumerate().rev() {
+            let input = &cache.inputs[l];
+            let grad = &mut grads.layers[l];
+            matmul(
+                1.0,
+                &d_z.t(),
+                &input.view(),
+                1.0,
+                &mut grad.weight.view_mut(),
+            );
+            grad.bias += &d_z.sum_axis(Axis(0));
+            if l == 0 {
+                break;
+            }
+            // ∂L/∂a for the previous activation, masked by ReLU' (the cached input is relu(z) > 0 iff z > 0).
+            let mut d_a = Array2::zeros(input.raw_dim());
+            matmul(
+                1.0,
+                &d_z.view(),
+                &layer.weight.view(),
+                0.0,
+                &mut d_a.view_mut(),
+            );
+            Zip::from(&mut d_a).and(input).for_each(|d, &a| {
+                if a <= 0.0 {
+                    *d = 0.0;
+                }
+            });
+            d_z = d_a;
+        }
+    }
+
+    /// Every tensor in state-dict order (`0.weight`, `0.bias`, `2.weight`, ...).
+    pub fn tensors(&self) -> Vec<(String, Vec<usize>, &[f32])> {
+        let mut out = Vec::with_capacity(2 * self.layers.len());
+        for (l, layer) in self.layers.iter().enumerate() {
+            let w = layer
+                .weight
+                .as_slice()
+                .expect("weights are standard layout");
+            let b = layer.bias.as_slice().expect("biases are standard layout");
+            out.push((
+                format!("{}.weight", 2 * l),
+                layer.weight.shape().to_vec(),
+                w,
+            ));
+            out.push((format!("{}.bias", 2 * l), vec![layer.bias.len()], b));
+        }
+        out
+    }
+
+    /// Mutable flat views of every tensor, in the order of [`Mlp::tensors`].
+    pub fn slices_mut(&mut self) -> Vec<&mut [f32]> {
+        let mut out = Vec::with_capacity(2 * self.layers.len());
+        for layer in &mut self.layers {
+            out.push(
+                layer
+                    .weight
+                    .as_slice_mut()
+                    .expect("weights are standard layout"),
+            );
+            out.push(
+                layer
+                    .bias
+                    .as_slice_mut()
+                    .expect("biases are standard layout"),
+            );
+        }
+        out
+    }
+
+    pub fn fill(&mut self, value: f32) {
+        for s in self.slices_mut() {
+            s.fill(value);
+        }
+    }
+}
+
+fn relu(x: f32) -> f32 {
+    x.max(0.0)
+}
+
+/// Adam (Kingma & Ba) with bias correction and torch.optim.Adam's L2 weight decay.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adam {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    /// Steps taken so far.
+    pub step: u64,
+}
+
+impl Adam {
+    /// One update of `params` from `grads`, with first/second moments `m`, `v` (same layout).
+    pub fn update(
+        &mut self,
+        params: Vec<&mut [f32]>,
+        grads: Vec<&[f32]>,
+        m: Vec<&mut [f32]>,
+        v: Vec<&mut [f32]>,
+    ) {
+        self.step += 1;
+        let t = self.step as i32;
+        let bias1 = 1.0 - self.beta1.powi(t);
+        let bias2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
+        let step_size = self.lr / bias1;
+        let (b1, b2, eps, wd) = (self.beta1, self.beta2, self.eps, self.weight_decay);
+        for (((p, g), m), v) in params.into_iter().zip(grads).zip(m).zip(v) {
+            for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+                let g = g + wd * *p;
+                *m = b1 * *m + (1.0 - b1) * g;
+                *v = b2 * *v + (1.0 - b2) * g * g;
+                // torch: p -= lr / bias1 * m / (sqrt(v) / sqrt(bias2) + eps)
+                *p -= step_size * *m / ((*v).sqrt() / bias2_sqrt + eps);
+            }
+        }
+    }
+}
+
+/// Running mean and (population) variance of every row ever fed to [`RunningNorm::update`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunningNorm {
+    pub mean: Array1<f32>,
+    pub var: Array1<f32>,
+    pub count: f64,
+}
+
+pub const NORM_EPS: f32 = 1e-8;
+
+impl RunningNorm {
+    pub fn new(dim: usize) -> Self {
+        RunningNorm {
+            mean: Array1::zeros(dim),
+            var: Array1::ones(dim),
+            count: 0.0,
+        }
+    }
+
+    /// Merge a batch's statistics (Chan et al.), computed in f64 and stored as f32.
+    pub fn update(&mut self, x: &ArrayView2<f32>) {
+        let n_b = x.nrows() as f64;
+        if n_b == 0.0 {
+            return;
+        }
+        let total = self.count + n_b;
+        for j in 0..x.ncols() {
+            let col = x.slice(s![.., j]);
+            let mean_b = col.iter().map(|&v| v as f64).sum::<f64>() / n_b;
+            let var_b = col
+                .iter()
+                .map(|&v| (v as f64 - mean_b).powi(2))
+                .sum::<f64>()
+                / n_b;
+            let (mean, var) = (self.mean[j] as f64, self.var[j] as f64);
+            let delta = mean_b - mean;
+            let m2 = var * self.count + var_b * n_b + delta * delta * self.count * n_b / total;
+            self.mean[j] = (mean + delta * n_b / total) as f32;
+            self.var[j] = (m2 / total) as f32;
+        }
+        self.count = total;
+    }
+
+    /// `(x - mean) / sqrt(var + 1e-8)`.
+    pub fn apply(&self, x: &ArrayView2<f32>) -> Array2<f32> {
+        let scale = self.var.mapv(|v| 1.0 / (v + NORM_EPS).sqrt());
+        let mut out = x.to_owned();
+        Zip::from(out.rows_mut()).for_each(|mut row| {
+            Zip::from(&mut row)
+                .and(&self.mean)
+                .and(&scale)
+                .for_each(|v, &m, &s| *v = (*v - m) * s);
+        });
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn random_matrix(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> Array2<f32> {
+        Array2::from_shape_simple_fn((rows, cols), || rng.random_range(-1.0f32..1.0))
+    }
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        // L = Σ_i c_i · g(x)_i + Σ_i c'_i · h(x)_i, so ∂L/∂g = c and ∂L/∂h = c'.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut net = crate::reward::RewardNet::new(5, &[7, 6], 0.9, 1, None).expect("valid");
+        let x = random_matrix(9, 5, &mut rng);
+        let c = Array1::from_shape_simple_fn(9, || rng.random_range(-1.0f32..1.0));
+        let c_h = Array1::from_shape_simple_fn(9, || rng.random_range(-1.0f32..1.0));
+        crate::test_util::assert_gradients_match_finite_differences(&mut net, |net, grads| {
+            let (g, g_cache) = net.params.reward.forward_train(x.clone());
+            let (h, h_cache) = net.params.potential.forward_train(x.clone());
+            if let Some(grads) = grads {
+                net.params
+                    .reward
+                    .backward(&g_cache, &c.view(), &mut grads.reward);
+                net.params
+                    .potential
+                    .backward(&h_cache, &c_h.view(), &mut grads.potential);
+            }
+            (g.dot(&c) + h.dot(&c_h)) as f64
+        });
+    }
+
+    #[test]
+    fn forward_matches_naive_computation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mlp = Mlp::init(3, &[4], &mut rng);
+        let x = random_matrix(2, 3, &mut rng);
+        let out = mlp.forward(&x.view());
+        for r in 0..2 {
+            let (l0, l1) = (&mlp.layers[0], &mlp.layers[1]);
+            let mut expected = l1.bias[0];
+            for j in 0..4 {
+                let z: f32 =
+                    l0.bias[j] + (0..3).map(|k| l0.weight[[j, k]] * x[[r, k]]).sum::<f32>();
+                expected += l1.weight[[0, j]] * z.max(0.0);
+            }
+            assert!((out[r] - expected).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn init_is_deterministic_and_bounded() {
+        let a = Mlp::init(19, &[8, 8], &mut ChaCha8Rng::seed_from_u64(1));
+        let b = Mlp::init(19, &[8, 8], &mut ChaCha8Rng::seed_from_u64(1));
+        let c = Mlp::init(19, &[8, 8], &mut ChaCha8Rng::seed_from_u64(2));
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        let bound = 1.0 / 19f32.sqrt();
+        assert!(a.layers[0].weight.iter().all(|w| w.abs() <= bound));
+    }
+
+    #[test]
+    fn adam_first_step_moves_by_lr_against_the_gradient_sign() {
+        let mut p = vec![1.0f32, -2.0, 0.5];
+        let g = vec![0.3f32, -4.0, 0.0];
+        let (mut m, mut v) = (vec![0.0f32; 3], vec![0.0f32; 3]);
+        let mut adam = Adam {
+            lr: 0.1,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            step: 0,
+        };
+        adam.update(vec![&mut p], vec![&g], vec![&mut m], vec![&mut v]);
+        assert!((p[0] - 0.9).abs() < 1e-5 && (p[1] + 1.9).abs() < 1e-5 && p[2] == 0.5);
+        // Known second step value: m = 0.9*0.03+0.1*0.3, v from the same gradient, bias-corrected.
+        adam.update(vec![&mut p], vec![&g], vec![&mut m], vec![&mut v]);
+        assert!((p[0] - 0.8).abs() < 1e-5, "{}", p[0]);
+    }
+
+    #[test]
+    fn running_norm_matches_full_data_statistics() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let x = random_matrix(50, 3, &mut rng) * 3.0 + 1.0;
+        let mut norm = RunningNorm::new(3);
+        norm.update(&x.slice(s![..20, ..]));
+        norm.update(&x.slice(s![20..21, ..]));
+        norm.update(&x.slice(s![21.., ..]));
+        let mean = x.mean_axis(Axis(0)).expect("non-empty");
+        let var = x.var_axis(Axis(0), 0.0);
+        for j in 0..3 {
+            assert!((norm.mean[j] - mean[j]).abs() < 1e-5);
+            assert!((norm.var[j] - var[j]).abs() < 1e-4);
+        }
+        assert_eq!(norm.count, 50.0);
+        let normalised = norm.apply(&x.view());
+        let m = normalised.mean_axis(Axis(0)).expect("non-empty");
+        assert!(m.iter().all(|v| v.abs() < 1e-4));
+    }
+}

@@ -1,0 +1,579 @@
+//! The pyo3 module `phirl_gym._core`: converts numpy arrays, forwards to the core, maps errors.
+//! Nothing here computes; every method is a conversion plus one call.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use ndarray::{Array1, Array2, ArrayD, Ix1, Ix2};
+use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyType};
+
+use crate::airl::Batch;
+use crate::error::CoreError;
+use crate::io;
+use crate::reward::{NetParams, RewardNet as CoreRewardNet};
+use crate::shaping::Demo;
+use crate::trainer::{
+    add_disc_metrics, add_shaping_metrics, Metrics, Trainer as CoreTrainer, TrainerConfig,
+};
+
+/// Calls shorter than this many rows keep the GIL (releasing it costs more than the work).
+const DETACH_MIN_ROWS: usize = 64;
+
+/// The one place core errors become Python exceptions (classes defined in `phirl_gym/errors.py`).
+fn to_py_err(err: CoreError) -> PyErr {
+    let class = match err {
+        CoreError::Shape(_) => "ShapeError",
+        CoreError::Value(_) => "InvalidValueError",
+        CoreError::Config(_) => "ConfigError",
+        CoreError::ModelFile(_) | CoreError::Io { .. } => "ModelFileError",
+    };
+    let message = err.to_string();
+    Python::attach(|py| {
+        match py
+            .import("phirl_gym.errors")
+            .and_then(|m| m.getattr(class))
+            .and_then(|c| Ok(c.cast_into::<PyType>()?))
+        {
+            Ok(cls) => PyErr::from_type(cls, message),
+            Err(import_error) => import_error,
+        }
+    })
+}
+
+trait OrPyErr<T> {
+    fn py(self) -> PyResult<T>;
+}
+
+impl<T> OrPyErr<T> for Result<T, CoreError> {
+    fn py(self) -> PyResult<T> {
+        self.map_err(to_py_err)
+    }
+}
+
+/// Any array-like as a float32 (or int64) numpy array of exactly `ndim` dimensions, copied into Rust.
+fn array_of<T: numpy::Element + Clone>(
+    obj: &Bound<'_, PyAny>,
+    field: &str,
+    ndim: usize,
+    dtype: &str,
+) -> PyResult<ArrayD<T>> {
+    let array = match obj.cast::<PyArrayDyn<T>>() {
+        Ok(a) => a.clone(),
+        Err(_) => {
+            let np = obj.py().import("numpy")?;
+            let converted = np.call_method1("asarray", (obj, dtype)).map_err(|e| {
+                to_py_err(CoreError::Value(format!(
+                    "{field} cannot be converted to a {dtype} array: {e}"
+                )))
+            })?;
+            converted.cast_into::<PyArrayDyn<T>>()?
+        }
+    };
+    if array.ndim() != ndim {
+        let expected = if ndim == 2 {
+            "2-D (N, obs_dim)"
+        } else {
+            "1-D (N,)"
+        };
+        return Err(to_py_err(CoreError::Shape(format!(
+            "{field} must be {expected}, got shape {:?}",
+            array.shape()
+        ))));
+    }
+    let view = array
+        .try_readonly()
+        .map_err(|e| to_py_err(CoreError::Value(format!("{field} cannot be read: {e}"))))?;
+    Ok(view.as_array().as_standard_layout().into_owned())
+}
+
+fn matrix(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Array2<f32>> {
+    Ok(array_of::<f32>(obj, field, 2, "float32")?
+        .into_dimensionality::<Ix2>()
+        .expect("ndim checked"))
+}
+
+fn vector(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Array1<f32>> {
+    Ok(array_of::<f32>(obj, field, 1, "float32")?
+        .into_dimensionality::<Ix1>()
+        .expect("ndim checked"))
+}
+
+fn tensors_dict<'py>(
+    py: Python<'py>,
+    params: &NetParams,
+    prefix: &str,
+    dict: &Bound<'py, PyDict>,
+) -> PyResult<()> {
+    for (name, shape, data) in params.named_tensors() {
+        let array =
+            ArrayD::from_shape_vec(shape, data.to_vec()).expect("tensor shape matches its data");
+        dict.set_item(format!("{prefix}{name}"), array.into_pyarray(py))?;
+    }
+    Ok(())
+}
+
+fn net_state_dict<'py>(py: Python<'py>, net: &CoreRewardNet) -> PyResult<Bound<'py, PyDict>> {
+    let dict = PyDict::new(py);
+    tensors_dict(py, &net.params, "", &dict)?;
+    dict.set_item("obs_mean", net.norm.mean.clone().into_pyarray(py))?;
+    dict.set_item("obs_var", net.norm.var.clone().into_pyarray(py))?;
+    Ok(dict)
+}
+
+/// g, h and f on numpy input, shared by RewardNet and Trainer.
+fn eval_reward<'py>(
+    py: Python<'py>,
+    net: &CoreRewardNet,
+    obs: &Bound<'py, PyAny>,
+    potential: bool,
+) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+    let obs = matrix(obs, "obs")?;
+    let run = || {
+        if potential {
+            net.potential(&obs.view())
+        } else {
+            net.reward(&obs.view())
+        }
+    };
+    let out = if obs.nrows() >= DETACH_MIN_ROWS {
+        py.detach(run)
+    } else {
+        run()
+    };
+    Ok(out.py()?.into_pyarray(py))
+}
+
+fn eval_shaped<'py>(
+    py: Python<'py>,
+    net: &CoreRewardNet,
+    obs: &Bound<'py, PyAny>,
+    next_obs: &Bound<'py, PyAny>,
+    terminated: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+    let (obs, next_obs, terminated) = (
+        matrix(obs, "obs")?,
+        matrix(next_obs, "next_obs")?,
+        vector(terminated, "terminated")?,
+    );
+    let run = || net.shaped(&obs.view(), &next_obs.view(), &terminated.view());
+    let out = if obs.nrows() >= DETACH_MIN_ROWS {
+        py.detach(run)
+    } else {
+        run()
+    };
+    Ok(out.py()?.into_pyarray(py))
+}
+
+/// AIRL state-only shaped reward net (see `_core.pyi`).
+#[pyclass(module = "phirl_gym._core", frozen)]
+pub struct RewardNet {
+    inner: CoreRewardNet,
+}
+
+#[pymethods]
+impl RewardNet {
+    #[new]
+    #[pyo3(signature = (obs_dim, hidden = vec![256, 256], gamma = 0.99, seed = 0, obs_keys = None))]
+    fn new(
+        obs_dim: usize,
+        hidden: Vec<usize>,
+        gamma: f32,
+        seed: u64,
+        obs_keys: Option<Vec<String>>,
+    ) -> PyResult<Self> {
+        Ok(RewardNet {
+            inner: CoreRewardNet::new(obs_dim, &hidden, gamma, seed, obs_keys).py()?,
+        })
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim
+    }
+
+    #[getter]
+    fn hidden(&self) -> Vec<usize> {
+        self.inner.hidden.clone()
+    }
+
+    #[getter]
+    fn gamma(&self) -> f32 {
+        self.inner.gamma
+    }
+
+    #[getter]
+    fn obs_keys(&self) -> Option<Vec<String>> {
+        self.inner.obs_keys.clone()
+    }
+
+    #[getter]
+    fn obs_mean<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<f32>> {
+        self.inner.norm.mean.clone().into_pyarray(py)
+    }
+
+    #[getter]
+    fn obs_var<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<f32>> {
+        self.inner.norm.var.clone().into_pyarray(py)
+    }
+
+    fn reward<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_reward(py, &self.inner, obs, false)
+    }
+
+    fn potential<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_reward(py, &self.inner, obs, true)
+    }
+
+    fn shaped<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+        next_obs: &Bound<'py, PyAny>,
+        terminated: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_shaped(py, &self.inner, obs, next_obs, terminated)
+    }
+
+    fn state_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        net_state_dict(py, &self.inner)
+    }
+
+    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let bytes = io::net_to_bytes(&self.inner).py()?;
+        py.detach(|| io::write_atomic(&path, &bytes)).py()
+    }
+
+    #[staticmethod]
+    fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        let bytes = py.detach(|| io::read_file(&path)).py()?;
+        Ok(RewardNet {
+            inner: io::net_from_bytes(&bytes, &path.display().to_string()).py()?,
+        })
+    }
+
+    fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        Ok(PyBytes::new(py, &io::net_to_bytes(&self.inner).py()?))
+    }
+
+    #[staticmethod]
+    fn from_bytes(data: &[u8]) -> PyResult<Self> {
+        Ok(RewardNet {
+            inner: io::net_from_bytes(data, "<bytes>").py()?,
+        })
+    }
+
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let from_bytes = slf.get_type().getattr("from_bytes")?;
+        Ok((from_bytes, (slf.get().to_bytes(slf.py())?,)))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "RewardNet(obs_dim={}, hidden={:?}, gamma={})",
+            self.inner.obs_dim, self.inner.hidden, self.inner.gamma
+        )
+    }
+}
+
+/// A validated batch of transitions (see `_core.pyi`).
+#[pyclass(module = "phirl_gym._core", frozen)]
+pub struct Transitions {
+    inner: Batch,
+}
+
+#[pymethods]
+impl Transitions {
+    #[new]
+    fn new(
+        obs: &Bound<'_, PyAny>,
+        next_obs: &Bound<'_, PyAny>,
+        terminated: &Bound<'_, PyAny>,
+        log_pi: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let batch = Batch::new(
+            matrix(obs, "obs")?,
+            matrix(next_obs, "next_obs")?,
+            vector(terminated, "terminated")?,
+            vector(log_pi, "log_pi")?,
+        );
+        Ok(Transitions { inner: batch.py()? })
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+}
+
+/// One demo with progress at its segment boundaries (see `_core.pyi`).
+#[pyclass(module = "phirl_gym._core", frozen)]
+pub struct AnnotatedDemo {
+    inner: Demo,
+}
+
+#[pymethods]
+impl AnnotatedDemo {
+    #[new]
+    fn new(
+        states: &Bound<'_, PyAny>,
+        boundaries: &Bound<'_, PyAny>,
+        progress: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let bounds = array_of::<i64>(boundaries, "boundaries", 1, "int64")?;
+        let progress = vector(progress, "progress")?;
+        let demo = Demo::new(
+            matrix(states, "states")?,
+            bounds.iter().copied().collect(),
+            progress.to_vec(),
+        );
+        Ok(AnnotatedDemo { inner: demo.py()? })
+    }
+
+    #[getter]
+    fn n_segments(&self) -> usize {
+        self.inner.n_segments()
+    }
+
+    #[getter]
+    fn n_states(&self) -> usize {
+        self.inner.states.nrows()
+    }
+
+    #[getter]
+    fn final_progress(&self) -> f32 {
+        self.inner.final_progress()
+    }
+}
+
+fn gradients_dict<'py>(py: Python<'py>, grads: &NetParams) -> PyResult<Bound<'py, PyDict>> {
+    let dict = PyDict::new(py);
+    tensors_dict(py, grads, "", &dict)?;
+    Ok(dict)
+}
+
+/// The PHIRL reward trainer (see `_core.pyi`).
+#[pyclass(module = "phirl_gym._core")]
+pub struct Trainer {
+    inner: CoreTrainer,
+}
+
+#[pymethods]
+impl Trainer {
+    #[new]
+    #[pyo3(signature = (obs_dim, config = None, obs_keys = None))]
+    fn new(
+        py: Python<'_>,
+        obs_dim: usize,
+        config: Option<&Bound<'_, PyAny>>,
+        obs_keys: Option<Vec<String>>,
+    ) -> PyResult<Self> {
+        let config = match config {
+            Some(c) => c.clone(),
+            None => py
+                .import("phirl_gym.config")?
+                .getattr("TrainerConfig")?
+                .call0()?,
+        };
+        let json: String = config.call_method0("to_json")?.extract()?;
+        let config = TrainerConfig::from_json(&json).py()?;
+        Ok(Trainer {
+            inner: CoreTrainer::new(obs_dim, config, obs_keys).py()?,
+        })
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.net.obs_dim
+    }
+
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let data = py
+            .import("json")?
+            .call_method1("loads", (self.inner.config.to_json(),))?;
+        py.import("phirl_gym.config")?
+            .getattr("TrainerConfig")?
+            .call_method1("from_dict", (data,))
+    }
+
+    #[getter]
+    fn n_annotated(&self) -> usize {
+        self.inner.demos.len()
+    }
+
+    #[getter]
+    fn n_rounds(&self) -> u64 {
+        self.inner.n_rounds
+    }
+
+    fn add_annotated_demos(&mut self, demos: Vec<PyRef<'_, AnnotatedDemo>>) -> PyResult<()> {
+        self.inner
+            .add_demos(demos.iter().map(|d| d.inner.clone()).collect())
+            .py()
+    }
+
+    fn train_round(
+        &mut self,
+        py: Python<'_>,
+        expert: PyRef<'_, Transitions>,
+        policy: PyRef<'_, Transitions>,
+    ) -> PyResult<Metrics> {
+        let (e, p) = (&expert.inner, &policy.inner);
+        let trainer = &mut self.inner;
+        py.detach(|| trainer.train_round(e, p)).py()
+    }
+
+    fn discriminator_step(
+        &mut self,
+        py: Python<'_>,
+        expert: PyRef<'_, Transitions>,
+        policy: PyRef<'_, Transitions>,
+    ) -> PyResult<Metrics> {
+        let (e, p) = (&expert.inner, &policy.inner);
+        let trainer = &mut self.inner;
+        let m = py.detach(|| trainer.discriminator_step(e, p)).py()?;
+        let mut metrics = BTreeMap::new();
+        add_disc_metrics(&mut metrics, &m, 1.0);
+        Ok(metrics)
+    }
+
+    #[pyo3(signature = (demo_indices = None))]
+    fn shaping_step(
+        &mut self,
+        py: Python<'_>,
+        demo_indices: Option<Vec<usize>>,
+    ) -> PyResult<Metrics> {
+        let trainer = &mut self.inner;
+        let l = py
+            .detach(|| trainer.shaping_step(demo_indices.as_deref()))
+            .py()?;
+        let mut metrics = BTreeMap::new();
+        add_shaping_metrics(&mut metrics, &l, 1.0);
+        Ok(metrics)
+    }
+
+    fn discriminator_gradients<'py>(
+        &self,
+        py: Python<'py>,
+        expert: PyRef<'py, Transitions>,
+        policy: PyRef<'py, Transitions>,
+    ) -> PyResult<(Metrics, Bound<'py, PyDict>)> {
+        let (e, p) = (&expert.inner, &policy.inner);
+        let trainer = &self.inner;
+        let (m, grads) = py.detach(|| trainer.discriminator_gradients(e, p)).py()?;
+        let mut metrics = BTreeMap::new();
+        add_disc_metrics(&mut metrics, &m, 1.0);
+        Ok((metrics, gradients_dict(py, &grads)?))
+    }
+
+    fn shaping_gradients<'py>(
+        &self,
+        py: Python<'py>,
+        demo_indices: Vec<usize>,
+    ) -> PyResult<(Metrics, Bound<'py, PyDict>)> {
+        let trainer = &self.inner;
+        let (l, grads) = py
+            .detach(|| trainer.shaping_gradients(&demo_indices))
+            .py()?;
+        let mut metrics = BTreeMap::new();
+        add_shaping_metrics(&mut metrics, &l, 1.0);
+        Ok((metrics, gradients_dict(py, &grads)?))
+    }
+
+    fn reward_net(&self) -> RewardNet {
+        RewardNet {
+            inner: self.inner.net.clone(),
+        }
+    }
+
+    fn reward<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_reward(py, &self.inner.net, obs, false)
+    }
+
+    fn potential<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_reward(py, &self.inner.net, obs, true)
+    }
+
+    fn shaped<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+        next_obs: &Bound<'py, PyAny>,
+        terminated: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_shaped(py, &self.inner.net, obs, next_obs, terminated)
+    }
+
+    fn state_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let dict = net_state_dict(py, &self.inner.net)?;
+        dict.set_item(
+            "obs_count",
+            Array1::from_elem(1, self.inner.net.norm.count).into_pyarray(py),
+        )?;
+        for (prefix, opt) in [
+            ("disc_adam", &self.inner.disc_opt),
+            ("shape_adam", &self.inner.shape_opt),
+        ] {
+            tensors_dict(py, &opt.m, &format!("{prefix}.m."), &dict)?;
+            tensors_dict(py, &opt.v, &format!("{prefix}.v."), &dict)?;
+        }
+        Ok(dict)
+    }
+
+    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let trainer = &self.inner;
+        py.detach(|| io::write_atomic(&path, &io::trainer_to_bytes(trainer)?))
+            .py()
+    }
+
+    #[staticmethod]
+    fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        let bytes = py.detach(|| io::read_file(&path)).py()?;
+        Ok(Trainer {
+            inner: io::trainer_from_bytes(&bytes, &path.display().to_string()).py()?,
+        })
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Trainer(obs_dim={}, rounds={}, annotated_demos={})",
+            self.inner.net.obs_dim,
+            self.inner.n_rounds,
+            self.inner.demos.len()
+        )
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("FORMAT_VERSION", io::FORMAT_VERSION)?;
+    m.add_class::<RewardNet>()?;
+    m.add_class::<Transitions>()?;
+    m.add_class::<AnnotatedDemo>()?;
+    m.add_class::<Trainer>()?;
+    Ok(())
+}

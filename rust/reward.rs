@@ -1,0 +1,236 @@
+//! The AIRL state-only shaped reward net: `f(s, a, s') = g(ŝ) + γ(1 − terminated)·h(ŝ') − h(ŝ)`.
+
+use ndarray::{Array1, Array2, ArrayView1, ArrayView2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::Result;
+use crate::nn::{Mlp, RunningNorm};
+use crate::{config_err, shape_err, value_err};
+
+/// The trainable tensors: reward MLP `g` and potential MLP `h`. Gradients and Adam moments use the
+/// same type.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetParams {
+    pub reward: Mlp,
+    pub potential: Mlp,
+}
+
+impl NetParams {
+    pub fn zeros_like(&self) -> Self {
+        NetParams {
+            reward: self.reward.zeros_like(),
+            potential: self.potential.zeros_like(),
+        }
+    }
+
+    /// `(name, shape, data)` of every tensor in state-dict order: `reward.*` then `potential.*`.
+    pub fn named_tensors(&self) -> Vec<(String, Vec<usize>, &[f32])> {
+        let mut out = Vec::new();
+        for (prefix, mlp) in [("reward", &self.reward), ("potential", &self.potential)] {
+            out.extend(
+                mlp.tensors()
+                    .into_iter()
+                    .map(|(n, shape, d)| (format!("{prefix}.{n}"), shape, d)),
+            );
+        }
+        out
+    }
+
+    pub fn slices(&self) -> Vec<&[f32]> {
+        self.named_tensors()
+            .into_iter()
+            .map(|(_, _, d)| d)
+            .collect()
+    }
+
+    pub fn slices_mut(&mut self) -> Vec<&mut [f32]> {
+        let mut out = self.reward.slices_mut();
+        out.extend(self.potential.slices_mut());
+        out
+    }
+}
+
+/// Reward MLP `g`, potential MLP `h` and the input normaliser.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RewardNet {
+    pub obs_dim: usize,
+    pub hidden: Vec<usize>,
+    pub gamma: f32,
+    pub obs_keys: Option<Vec<String>>,
+    pub params: NetParams,
+    pub norm: RunningNorm,
+}
+
+impl RewardNet {
+    /// A fresh net; `g` then `h` are initialised from one ChaCha8 stream seeded with `seed`.
+    pub fn new(
+        obs_dim: usize,
+        hidden: &[usize],
+        gamma: f32,
+        seed: u64,
+        obs_keys: Option<Vec<String>>,
+    ) -> Result<Self> {
+        validate_architecture(obs_dim, hidden, gamma, obs_keys.as_deref())?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let reward = Mlp::init(obs_dim, hidden, &mut rng);
+        let potential = Mlp::init(obs_dim, hidden, &mut rng);
+        Ok(RewardNet {
+            obs_dim,
+            hidden: hidden.to_vec(),
+            gamma,
+            obs_keys,
+            params: NetParams { reward, potential },
+            norm: RunningNorm::new(obs_dim),
+        })
+    }
+
+    pub fn normalize(&self, obs: &ArrayView2<f32>) -> Array2<f32> {
+        self.norm.apply(obs)
+    }
+
+    /// `g(ŝ)`.
+    pub fn reward(&self, obs: &ArrayView2<f32>) -> Result<Array1<f32>> {
+        self.check_obs("obs", obs)?;
+        Ok(self.params.reward.forward(&self.normalize(obs).view()))
+    }
+
+    /// `h(ŝ)`.
+    pub fn potential(&self, obs: &ArrayView2<f32>) -> Result<Array1<f32>> {
+        self.check_obs("obs", obs)?;
+        Ok(self.params.potential.forward(&self.normalize(obs).view()))
+    }
+
+    /// `f(s, a, s')`; `terminated` is 0 or 1 per row.
+    pub fn shaped(
+        &self,
+        obs: &ArrayView2<f32>,
+        next_obs: &ArrayView2<f32>,
+        terminated: &ArrayView1<f32>,
+    ) -> Result<Array1<f32>> {
+        self.check_obs("obs", obs)?;
+        self.check_obs("next_obs", next_obs)?;
+        check_same_len(
+            obs.nrows(),
+            &[
+                ("next_obs", next_obs.nrows()),
+                ("terminated", terminated.len()),
+            ],
+        )?;
+        check_finite("terminated", terminated.iter())?;
+        let x = self.normalize(obs);
+        let g = self.params.reward.forward(&x.view());
+        let h = self.params.potential.forward(&x.view());
+        let h_next = self
+            .params
+            .potential
+            .forward(&self.normalize(next_obs).view());
+        let gamma = self.gamma;
+        Ok(ndarray::Zip::from(&g)
+            .and(&h)
+            .and(&h_next)
+            .and(terminated)
+            .map_collect(|&g, &h, &hn, &d| g + gamma * (1.0 - d) * hn - h))
+    }
+
+    /// Checks width and finiteness of an observation batch named `field`.
+    pub fn check_obs(&self, field: &str, obs: &ArrayView2<f32>) -> Result<()> {
+        if obs.ncols() != self.obs_dim {
+            return Err(shape_err!(
+                "{field} has width {} but the reward net expects obs_dim {} (shape {:?})",
+                obs.ncols(),
+                self.obs_dim,
+                obs.shape()
+            ));
+        }
+        check_finite(field, obs.iter())
+    }
+}
+
+fn validate_architecture(
+    obs_dim: usize,
+    hidden: &[usize],
+    gamma: f32,
+    obs_keys: Option<&[String]>,
+) -> Result<()> {
+    if obs_dim == 0 {
+        return Err(config_err!("obs_dim must be positive"));
+    }
+    if hidden.is_empty() || hidden.contains(&0) {
+        return Err(config_err!(
+            "hidden must be a non-empty list of positive widths, got {hidden:?}"
+        ));
+    }
+    if !(0.0..=1.0).contains(&gamma) {
+        return Err(config_err!("gamma must be in [0, 1], got {gamma}"));
+    }
+    if let Some(keys) = obs_keys {
+        if keys.is_empty() {
+            return Err(config_err!("obs_keys, when given, must not be empty"));
+        }
+    }
+    Ok(())
+}
+
+/// Errors naming the first of `values` that is NaN or infinite.
+pub fn check_finite<'a>(field: &str, values: impl Iterator<Item = &'a f32>) -> Result<()> {
+    for (i, v) in values.enumerate() {
+        if !v.is_finite() {
+            return Err(value_err!(
+                "{field} contains a non-finite value ({v}) at flat index {i}"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Errors when any named length differs from `n` (the length of the first array).
+pub fn check_same_len(n: usize, others: &[(&str, usize)]) -> Result<()> {
+    for (name, len) in others {
+        if *len != n {
+            return Err(shape_err!(
+                "batch size mismatch: obs has {n} rows but {name} has {len}"
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn terminated_transitions_drop_the_next_potential() {
+        let net = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        let obs = array![[0.1f32, 0.2], [0.3, -0.4]];
+        let next = array![[1.0f32, 2.0], [-1.0, 0.5]];
+        let f_live = net
+            .shaped(&obs.view(), &next.view(), &array![0.0f32, 0.0].view())
+            .expect("ok");
+        let f_done = net
+            .shaped(&obs.view(), &next.view(), &array![1.0f32, 1.0].view())
+            .expect("ok");
+        let g = net.reward(&obs.view()).expect("ok");
+        let h = net.potential(&obs.view()).expect("ok");
+        let h_next = net.potential(&next.view()).expect("ok");
+        for i in 0..2 {
+            assert!((f_done[i] - (g[i] - h[i])).abs() < 1e-6);
+            assert!((f_live[i] - (g[i] + 0.9 * h_next[i] - h[i])).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let net = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        assert!(net.reward(&array![[1.0f32, 2.0, 3.0]].view()).is_err());
+        assert!(net.reward(&array![[f32::NAN, 2.0]].view()).is_err());
+        let obs = array![[0.1f32, 0.2]];
+        assert!(net
+            .shaped(&obs.view(), &obs.view(), &array![0.0f32, 1.0].view())
+            .is_err());
+        assert!(RewardNet::new(2, &[], 0.9, 0, None).is_err());
+        assert!(RewardNet::new(2, &[3], 1.5, 0, None).is_err());
+    }
+}

@@ -1,0 +1,563 @@
+//! One alternating round of Algorithm 1: `n_disc` discriminator steps, then `n_shape` shaping steps.
+
+use std::collections::BTreeMap;
+
+use ndarray::{concatenate, Axis};
+use rand::seq::index;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+
+use crate::airl::{discriminator_loss, Batch, DiscMetrics};
+use crate::error::Result;
+use crate::nn::Adam;
+use crate::reward::{NetParams, RewardNet};
+use crate::shaping::{shaping_loss, Demo, ShapingLosses, ShapingParams};
+use crate::{config_err, value_err};
+
+/// Mirror of the Python `TrainerConfig` dataclass (the documentation of every field lives there).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainerConfig {
+    pub hidden: Vec<usize>,
+    pub gamma: f32,
+    pub seed: u64,
+    pub normalize_obs: bool,
+    pub disc_lr: f32,
+    pub shape_lr: f32,
+    pub adam_betas: (f32, f32),
+    pub adam_eps: f32,
+    pub weight_decay: f32,
+    pub n_disc: usize,
+    pub n_shape: usize,
+    pub disc_batch_size: usize,
+    pub label_smoothing: f32,
+    pub demos_per_step: usize,
+    pub shaping: ShapingParams,
+}
+
+const CONFIG_FIELDS: [&str; 21] = [
+    "hidden",
+    "gamma",
+    "seed",
+    "normalize_obs",
+    "disc_lr",
+    "shape_lr",
+    "adam_betas",
+    "adam_eps",
+    "weight_decay",
+    "n_disc",
+    "n_shape",
+    "disc_batch_size",
+    "label_smoothing",
+    "demos_per_step",
+    "w_r",
+    "w_rr",
+    "w_phi",
+    "w_rank",
+    "progress_scale",
+    "success_threshold",
+    "rank_margin",
+];
+
+impl TrainerConfig {
+    /// Parses the JSON written by `TrainerConfig.to_json()`; every field is required, none unknown.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let value: Value = serde_json::from_str(text)
+            .map_err(|e| config_err!("trainer config is not valid JSON: {e}"))?;
+        let map = value
+            .as_object()
+            .ok_or_else(|| config_err!("trainer config must be a JSON object"))?;
+        if let Some(unknown) = map.keys().find(|k| !CONFIG_FIELDS.contains(&k.as_str())) {
+            return Err(config_err!("unknown trainer config field '{unknown}'"));
+        }
+        let field = |name: &str| {
+            map.get(name)
+                .ok_or_else(|| config_err!("trainer config lacks field '{name}'"))
+        };
+        let float = |name: &str| -> Result<f32> {
+            field(name)?
+                .as_f64()
+                .map(|v| v as f32)
+                .ok_or_else(|| config_err!("trainer config field '{name}' must be a number"))
+        };
+        let count = |name: &str| -> Result<usize> {
+            field(name)?.as_u64().map(|v| v as usize).ok_or_else(|| {
+                config_err!("trainer config field '{name}' must be a non-negative integer")
+            })
+        };
+        let hidden = field("hidden")?
+            .as_array()
+            .and_then(|a| {
+                a.iter()
+                    .map(|v| v.as_u64().map(|v| v as usize))
+                    .collect::<Option<Vec<_>>>()
+            })
+            .ok_or_else(|| {
+                config_err!("trainer config field 'hidden' must be a list of positive integers")
+            })?;
+        let betas = field("adam_betas")?
+            .as_array()
+            .filter(|a| a.len() == 2)
+            .and_then(|a| Some((a[0].as_f64()? as f32, a[1].as_f64()? as f32)))
+            .ok_or_else(|| config_err!("trainer config field 'adam_betas' must be two numbers"))?;
+        let config = TrainerConfig {
+            hidden,
+            gamma: float("gamma")?,
+            seed: field("seed")?.as_u64().ok_or_else(|| {
+                config_err!("trainer config field 'seed' must be a non-negative integer")
+            })?,
+            normalize_obs: field("normalize_obs")?.as_bool().ok_or_else(|| {
+                config_err!("trainer config field 'normalize_obs' must be a boolean")
+            })?,
+            disc_lr: float("disc_lr")?,
+            shape_lr: float("shape_lr")?,
+            adam_betas: betas,
+            adam_eps: float("adam_eps")?,
+            weight_decay: float("weight_decay")?,
+            n_disc: count("n_disc")?,
+            n_shape: count("n_shape")?,
+            disc_batch_size: count("disc_batch_size")?,
+            label_smoothing: float("label_smoothing")?,
+            demos_per_step: count("demos_per_step")?,
+            shaping: ShapingParams {
+                w_r: float("w_r")?,
+                w_rr: float("w_rr")?,
+                w_phi: float("w_phi")?,
+                w_rank: float("w_rank")?,
+                progress_scale: float("progress_scale")?,
+                success_threshold: float("success_threshold")?,
+                rank_margin: float("rank_margin")?,
+            },
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_json(&self) -> String {
+        let s = &self.shaping;
+        // f32 fields are written with their shortest decimal form (0.99, not 0.9900000095367432).
+        let d = |x: f32| -> f64 { x.to_string().parse().unwrap_or(x as f64) };
+        let value = json!({
+            "hidden": self.hidden, "gamma": d(self.gamma), "seed": self.seed, "normalize_obs": self.normalize_obs,
+            "disc_lr": d(self.disc_lr), "shape_lr": d(self.shape_lr), "adam_betas": [d(self.adam_betas.0), d(self.adam_betas.1)],
+            "adam_eps": d(self.adam_eps), "weight_decay": d(self.weight_decay), "n_disc": self.n_disc, "n_shape": self.n_shape,
+            "disc_batch_size": self.disc_batch_size, "label_smoothing": d(self.label_smoothing),
+            "demos_per_step": self.demos_per_step, "w_r": d(s.w_r), "w_rr": d(s.w_rr), "w_phi": d(s.w_phi), "w_rank": d(s.w_rank),
+            "progress_scale": d(s.progress_scale), "success_threshold": d(s.success_threshold), "rank_margin": d(s.rank_margin),
+        });
+        value.to_string()
+    }
+
+    fn validate(&self) -> Result<()> {
+        let positive = [
+            ("disc_lr", self.disc_lr),
+            ("shape_lr", self.shape_lr),
+            ("adam_eps", self.adam_eps),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(config_err!("{name} must be a positive number, got {v}"));
+            }
+        }
+        let (b1, b2) = self.adam_betas;
+        if !((0.0..1.0).contains(&b1) && (0.0..1.0).contains(&b2)) {
+            return Err(config_err!(
+                "adam_betas must lie in [0, 1), got ({b1}, {b2})"
+            ));
+        }
+        let s = &self.shaping;
+        let non_negative = [
+            ("weight_decay", self.weight_decay),
+            ("w_r", s.w_r),
+            ("w_rr", s.w_rr),
+            ("w_phi", s.w_phi),
+            ("w_rank", s.w_rank),
+            ("progress_scale", s.progress_scale),
+            ("rank_margin", s.rank_margin),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(config_err!("{name} must be a non-negative number, got {v}"));
+            }
+        }
+        if !(0.0..1.0).contains(&self.label_smoothing) {
+            return Err(config_err!(
+                "label_smoothing must lie in [0, 1), got {}",
+                self.label_smoothing
+            ));
+        }
+        if !(0.0..=100.0).contains(&s.success_threshold) {
+            return Err(config_err!(
+                "success_threshold must lie in [0, 100], got {}",
+                s.success_threshold
+            ));
+        }
+        if self.demos_per_step == 0 {
+            return Err(config_err!("demos_per_step must be at least 1"));
+        }
+        Ok(())
+    }
+
+    pub fn shaping_enabled(&self) -> bool {
+        let s = &self.shaping;
+        [s.w_r, s.w_rr, s.w_phi, s.w_rank].iter().any(|&w| w != 0.0)
+    }
+}
+
+/// Adam hyper-parameters and step count together with its moments.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Optimizer {
+    pub adam: Adam,
+    pub m: NetParams,
+    pub v: NetParams,
+}
+
+impl Optimizer {
+    fn new(lr: f32, config: &TrainerConfig, like: &NetParams) -> Self {
+        let adam = Adam {
+            lr,
+            beta1: config.adam_betas.0,
+            beta2: config.adam_betas.1,
+            eps: config.adam_eps,
+            weight_decay: config.weight_decay,
+            step: 0,
+        };
+        Optimizer {
+            adam,
+            m: like.zeros_like(),
+            v: like.zeros_like(),
+        }
+    }
+
+    fn step(&mut self, params: &mut NetParams, grads: &NetParams) {
+        self.adam.update(
+            params.slices_mut(),
+            grads.slices(),
+            self.m.slices_mut(),
+            self.v.slices_mut(),
+        );
+    }
+}
+
+pub type Metrics = BTreeMap<&'static str, f64>;
+
+/// The reward net with its optimisers, annotated demos and RNG.
+#[derive(Clone, Debug)]
+pub struct Trainer {
+    pub config: TrainerConfig,
+    pub net: RewardNet,
+    pub disc_opt: Optimizer,
+    pub shape_opt: Optimizer,
+    pub rng: ChaCha8Rng,
+    pub demos: Vec<Demo>,
+    pub n_rounds: u64,
+}
+
+impl Trainer {
+    pub fn new(
+        obs_dim: usize,
+        config: TrainerConfig,
+        obs_keys: Option<Vec<String>>,
+    ) -> Result<Self> {
+        config.validate()?;
+        let net = RewardNet::new(obs_dim, &config.hidden, config.gamma, config.seed, obs_keys)?;
+        let disc_opt = Optimizer::new(config.disc_lr, &config, &net.params);
+        let shape_opt = Optimizer::new(config.shape_lr, &config, &net.params);
+        // A stream distinct from the weight initialisation's.
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        rng.set_stream(1);
+        Ok(Trainer {
+            config,
+            net,
+            disc_opt,
+            shape_opt,
+            rng,
+            demos: Vec::new(),
+            n_rounds: 0,
+        })
+    }
+
+    pub fn add_demos(&mut self, demos: Vec<Demo>) -> Result<()> {
+        if let Some(d) = demos.iter().find(|d| d.states.ncols() != self.net.obs_dim) {
+            return Err(crate::shape_err!(
+                "annotated demo states have width {} but the trainer's obs_dim is {}",
+                d.states.ncols(),
+                self.net.obs_dim
+            ));
+        }
+        self.demos.extend(demos);
+        Ok(())
+    }
+
+    fn check_batches(&self, expert: &Batch, policy: &Batch) -> Result<()> {
+        for (name, b) in [("expert", expert), ("policy", policy)] {
+            if b.obs_dim() != self.net.obs_dim {
+                return Err(crate::shape_err!(
+                    "{name} transitions have obs width {} but the trainer's obs_dim is {}",
+                    b.obs_dim(),
+                    self.net.obs_dim
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Loss and gradient of the discriminator on exactly this batch; nothing changes.
+    pub fn discriminator_gradients(
+        &self,
+        expert: &Batch,
+        policy: &Batch,
+    ) -> Result<(DiscMetrics, NetParams)> {
+        self.check_batches(expert, policy)?;
+        let mut grads = self.net.params.zeros_like();
+        let metrics = discriminator_loss(
+            &self.net,
+            expert,
+            policy,
+            self.config.label_smoothing,
+            Some(&mut grads),
+        )?;
+        Ok((metrics, grads))
+    }
+
+    /// Normaliser update with all four observation sets, then one Adam step on this batch.
+    pub fn discriminator_step(&mut self, expert: &Batch, policy: &Batch) -> Result<DiscMetrics> {
+        self.check_batches(expert, policy)?;
+        if self.config.normalize_obs {
+            let all = concatenate![
+                Axis(0),
+                expert.obs,
+                expert.next_obs,
+                policy.obs,
+                policy.next_obs
+            ];
+            self.net.norm.update(&all.view());
+        }
+        let (metrics, grads) = self.discriminator_gradients(expert, policy)?;
+        self.disc_opt.step(&mut self.net.params, &grads);
+        Ok(metrics)
+    }
+
+    fn demos_at(&self, indices: &[usize]) -> Result<Vec<&Demo>> {
+        if self.demos.is_empty() {
+            return Err(value_err!(
+                "no annotated demos: call add_annotated_demos first"
+            ));
+        }
+        indices
+            .iter()
+            .map(|&i| {
+                self.demos.get(i).ok_or_else(|| {
+                    value_err!(
+                        "demo index {i} out of range (the trainer holds {} annotated demos)",
+                        self.demos.len()
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// Loss and gradient of the weighted shaping loss over the given demos; nothing changes.
+    pub fn shaping_gradients(&self, indices: &[usize]) -> Result<(ShapingLosses, NetParams)> {
+        let demos = self.demos_at(indices)?;
+        let mut grads = self.net.params.zeros_like();
+        let losses = shaping_loss(&self.net, &demos, &self.config.shaping, Some(&mut grads))?;
+        Ok((losses, grads))
+    }
+
+    /// One Adam step of the shaping loss; `None` samples `demos_per_step` demos.
+    pub fn shaping_step(&mut self, indices: Option<&[usize]>) -> Result<ShapingLosses> {
+        let sampled;
+        let indices = match indices {
+            Some(i) => i,
+            None => {
+                if self.demos.is_empty() {
+                    return Err(value_err!(
+                        "no annotated demos: call add_annotated_demos first"
+                    ));
+                }
+                let n = self.config.demos_per_step.min(self.demos.len());
+                sampled = index::sample(&mut self.rng, self.demos.len(), n).into_vec();
+                &sampled
+            }
+        };
+        let (losses, grads) = self.shaping_gradients(indices)?;
+        self.shape_opt.step(&mut self.net.params, &grads);
+        Ok(losses)
+    }
+
+    fn minibatch(&mut self, batch: &Batch) -> Batch {
+        let size = self.config.disc_batch_size;
+        if size == 0 || size >= batch.len() {
+            return batch.clone();
+        }
+        let idx = index::sample(&mut self.rng, batch.len(), size).into_vec();
+        batch.select(&idx)
+    }
+
+    /// `n_disc` discriminator steps on minibatches, then `n_shape` shaping steps (when any shaping weight
+    /// is non-zero). Returns the mean of every metric over the steps.
+    pub fn train_round(&mut self, expert: &Batch, policy: &Batch) -> Result<Metrics> {
+        self.check_batches(expert, policy)?;
+        let shaping = self.config.shaping_enabled() && self.config.n_shape > 0;
+        if shaping && self.demos.is_empty() {
+            return Err(value_err!(
+                "shaping weights are non-zero but no annotated demos were added"
+            ));
+        }
+        let mut metrics = Metrics::new();
+        let n_disc = self.config.n_disc;
+        for _ in 0..n_disc {
+            let (e, p) = (self.minibatch(expert), self.minibatch(policy));
+            let m = self.discriminator_step(&e, &p)?;
+            add_disc_metrics(&mut metrics, &m, 1.0 / n_disc as f64);
+        }
+        let n_shape = if shaping { self.config.n_shape } else { 0 };
+        for _ in 0..n_shape {
+            let l = self.shaping_step(None)?;
+            add_shaping_metrics(&mut metrics, &l, 1.0 / n_shape as f64);
+        }
+        metrics.insert("n_disc_steps", n_disc as f64);
+        metrics.insert("n_shape_steps", n_shape as f64);
+        self.n_rounds += 1;
+        Ok(metrics)
+    }
+}
+
+pub fn add_disc_metrics(metrics: &mut Metrics, m: &DiscMetrics, weight: f64) {
+    *metrics.entry("disc_loss").or_default() += weight * m.loss;
+    *metrics.entry("disc_acc_expert").or_default() += weight * m.acc_expert;
+    *metrics.entry("disc_acc_policy").or_default() += weight * m.acc_policy;
+}
+
+pub fn add_shaping_metrics(metrics: &mut Metrics, l: &ShapingLosses, weight: f64) {
+    *metrics.entry("loss_r").or_default() += weight * l.r;
+    *metrics.entry("loss_rr").or_default() += weight * l.rr;
+    *metrics.entry("loss_phi").or_default() += weight * l.phi;
+    *metrics.entry("loss_rank").or_default() += weight * l.rank;
+    *metrics.entry("loss_shape").or_default() += weight * l.total;
+}
+
+#[cfg(test)]
+pub mod tests {
+    use super::*;
+    use crate::test_util::{random_batch, random_states};
+
+    pub fn test_config() -> TrainerConfig {
+        TrainerConfig {
+            hidden: vec![16, 16],
+            gamma: 0.99,
+            seed: 7,
+            normalize_obs: true,
+            disc_lr: 1e-3,
+            shape_lr: 1e-3,
+            adam_betas: (0.9, 0.999),
+            adam_eps: 1e-8,
+            weight_decay: 0.0,
+            n_disc: 2,
+            n_shape: 2,
+            disc_batch_size: 8,
+            label_smoothing: 0.0,
+            demos_per_step: 2,
+            shaping: ShapingParams {
+                w_r: 1.0,
+                w_rr: 1.0,
+                w_phi: 1.0,
+                w_rank: 1.0,
+                progress_scale: 10.0,
+                success_threshold: 90.0,
+                rank_margin: 0.0,
+            },
+        }
+    }
+
+    pub fn trainer_with_demos(seed: u64) -> Trainer {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut t = Trainer::new(3, test_config(), None).expect("valid");
+        let demos = (0..4)
+            .map(|i| {
+                let p = if i % 2 == 0 {
+                    vec![0.0, 50.0, 100.0]
+                } else {
+                    vec![0.0, 30.0, 40.0]
+                };
+                Demo::new(random_states(11, 3, &mut rng), vec![0, 5, 10], p).expect("valid")
+            })
+            .collect();
+        t.add_demos(demos).expect("valid");
+        t
+    }
+
+    #[test]
+    fn config_round_trips_through_json() {
+        let c = test_config();
+        assert_eq!(TrainerConfig::from_json(&c.to_json()).expect("valid"), c);
+        let mut bad: Value = serde_json::from_str(&c.to_json()).expect("json");
+        bad["disc_lr"] = json!(-1.0);
+        assert!(TrainerConfig::from_json(&bad.to_string()).is_err());
+        bad["disc_lr"] = json!(1e-3);
+        bad["surprise"] = json!(1);
+        assert!(TrainerConfig::from_json(&bad.to_string()).is_err());
+    }
+
+    #[test]
+    fn training_lowers_the_discriminator_loss() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut t = trainer_with_demos(2);
+        let expert = random_batch(64, 3, &mut rng);
+        let mut policy = random_batch(64, 3, &mut rng);
+        policy.obs += 1.5;
+        let first = t.train_round(&expert, &policy).expect("ok")["disc_loss"];
+        let mut last = first;
+        for _ in 0..100 {
+            last = t.train_round(&expert, &policy).expect("ok")["disc_loss"];
+        }
+        assert!(last < 0.5 * first, "{first} -> {last}");
+        assert_eq!(t.n_rounds, 101);
+    }
+
+    #[test]
+    fn shaping_steps_lower_the_shaping_loss() {
+        let mut t = trainer_with_demos(3);
+        let all = [0, 1, 2, 3];
+        let first = t.shaping_gradients(&all).expect("ok").0.total;
+        for _ in 0..200 {
+            t.shaping_step(Some(&all)).expect("ok");
+        }
+        let last = t.shaping_gradients(&all).expect("ok").0.total;
+        assert!(last < 0.7 * first, "{first} -> {last}");
+    }
+
+    #[test]
+    fn airl_rounds_skip_shaping_and_need_no_demos() {
+        let mut config = test_config();
+        config.shaping.w_r = 0.0;
+        config.shaping.w_rr = 0.0;
+        config.shaping.w_phi = 0.0;
+        config.shaping.w_rank = 0.0;
+        let mut t = Trainer::new(3, config, None).expect("valid");
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let b = random_batch(10, 3, &mut rng);
+        let m = t.train_round(&b, &b).expect("ok");
+        assert_eq!(m["n_shape_steps"], 0.0);
+        assert!(!m.contains_key("loss_r"));
+        // With shaping on and no demos, the round refuses.
+        let mut t = Trainer::new(3, test_config(), None).expect("valid");
+        assert!(t.train_round(&b, &b).is_err());
+        assert!(t.shaping_step(None).is_err());
+        let mut t = trainer_with_demos(5);
+        assert!(t.shaping_step(Some(&[9])).is_err());
+    }
+
+    #[test]
+    fn normaliser_sees_every_discriminator_observation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut t = trainer_with_demos(6);
+        let e = random_batch(5, 3, &mut rng);
+        let p = random_batch(7, 3, &mut rng);
+        t.discriminator_step(&e, &p).expect("ok");
+        assert_eq!(t.net.norm.count, 24.0);
+        t.shaping_step(None).expect("ok");
+        assert_eq!(t.net.norm.count, 24.0);
+    }
+}
