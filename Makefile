@@ -14,12 +14,14 @@ $(STAMP): pyproject.toml
 	# Dependencies only (the project itself is built by `maturin develop` below).
 	$(PY) -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(p['dependencies'] + p['optional-dependencies']['dev']))" > $(VENV)/requirements.txt
 	$(PY) -m pip install -r $(VENV)/requirements.txt
+	# Editable install of the package itself (entry points; the extension is rebuilt by `build`).
+	$(VENV)/bin/maturin develop --release
 	touch $(STAMP)
 
 setup: $(STAMP)
 
 build: setup
-	$(VENV)/bin/maturin develop --release --quiet
+	$(VENV)/bin/maturin develop --release --skip-install --quiet
 
 rust-test:
 	cargo fmt --all -- --check

@@ -136,8 +136,11 @@ class Trainer:
     def add_annotated_demos(self, demos: Sequence[AnnotatedDemo]) -> None:
         """Hand annotated demos to the trainer (kept in Rust; may be called again to add more)."""
     def train_round(self, expert: Transitions, policy: Transitions) -> dict[str, float]:
-        """One round; returns means over its steps of every metric (see ``discriminator_step`` and
-        ``shaping_step``) plus ``n_disc_steps`` and ``n_shape_steps``."""
+        """One round of discriminator steps then shaping steps.
+
+        Returns the mean over its steps of every metric of ``discriminator_step`` and ``shaping_step``,
+        plus ``n_disc_steps`` and ``n_shape_steps``.
+        """
     def discriminator_step(self, expert: Transitions, policy: Transitions) -> dict[str, float]:
         """Update the normaliser with all four observation sets, then one Adam step on exactly this batch.
 
@@ -145,16 +148,16 @@ class Trainer:
         (share of policy logits < 0), computed before the step.
         """
     def shaping_step(self, demo_indices: Sequence[int] | None = None) -> dict[str, float]:
-        """One Adam step on the weighted shaping loss over the given demos (default: a random sample of
-        ``demos_per_step``). Returns ``loss_r``, ``loss_rr``, ``loss_phi``, ``loss_rank`` (unweighted)
-        and ``loss_shape`` (weighted sum), computed before the step."""
+        """One Adam step on the weighted shaping loss over the given demos.
+
+        By default a random sample of ``demos_per_step`` demos. Returns ``loss_r``, ``loss_rr``,
+        ``loss_phi``, ``loss_rank`` (unweighted) and ``loss_shape`` (weighted sum), before the step.
+        """
     def discriminator_gradients(
         self, expert: Transitions, policy: Transitions
     ) -> tuple[dict[str, float], dict[str, _F32]]:
         """Loss metrics and the gradient of every parameter by torch name; nothing is updated."""
-    def shaping_gradients(
-        self, demo_indices: Sequence[int]
-    ) -> tuple[dict[str, float], dict[str, _F32]]:
+    def shaping_gradients(self, demo_indices: Sequence[int]) -> tuple[dict[str, float], dict[str, _F32]]:
         """Loss metrics and the gradient of the weighted shaping loss; nothing is updated."""
     def reward_net(self) -> RewardNet:
         """A snapshot copy of the current net (normaliser frozen at its current statistics)."""
@@ -164,9 +167,12 @@ class Trainer:
         """``h`` of the current net."""
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """``f`` of the current net."""
-    def state_dict(self) -> dict[str, _F32]:
-        """Net tensors plus optimiser moments (``disc_adam.m.<name>``, ``disc_adam.v.<name>``,
-        ``shape_adam.m.<name>``, ...) and ``obs_count``."""
+    def state_dict(self) -> dict[str, npt.NDArray[np.floating]]:
+        """Net tensors, optimiser moments and the normaliser count.
+
+        Moments are named ``disc_adam.m.<name>``, ``disc_adam.v.<name>``, ``shape_adam.m.<name>``, ...;
+        ``obs_count`` is float64 of shape ``(1,)``.
+        """
     def save(self, path: str | PathLike[str]) -> None:
         """Write the full trainer state atomically (a superset of a RewardNet file)."""
     @staticmethod

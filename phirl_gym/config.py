@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -91,8 +92,17 @@ class TrainerConfig:
         return cls(**values)
 
     def to_json(self) -> str:
-        """The config as a JSON string (stored in trainer checkpoints)."""
-        return json.dumps(self.to_dict(), sort_keys=True)
+        """The config as a JSON string (stored in trainer checkpoints).
+
+        Raises:
+            ConfigError: a float field is NaN or infinite (JSON cannot hold it).
+        """
+        data = self.to_dict()
+        for name, value in data.items():
+            values = value if isinstance(value, (list, tuple)) else [value]
+            if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+                raise ConfigError(f"TrainerConfig.{name} must be finite, got {value}")
+        return json.dumps(data, sort_keys=True)
 
 
 __all__ = ["TrainerConfig"]

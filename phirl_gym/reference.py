@@ -46,9 +46,10 @@ import numpy as np
 import numpy.typing as npt
 import torch
 import torch.nn.functional as F  # noqa: N812 (torch convention)
+from torch import nn
+
 from phirl_gym.config import TrainerConfig
 from phirl_gym.errors import ModelFileError
-from torch import nn
 
 FORMAT = "phirl_gym.reward_net"
 """Value of the ``format`` metadata key of a reward-net file."""
@@ -616,6 +617,28 @@ class TorchTrainer:
     def state_numpy(self) -> dict[str, np.ndarray]:
         """Every net tensor (and ``obs_count``) as float32 numpy arrays, by name."""
         return {k: v.numpy() for k, v in self.net.tensors(include_count=True).items()}
+
+    def optimizer_state_numpy(self) -> dict[str, np.ndarray]:
+        """Adam moments under the Rust trainer's names (``disc_adam.m.<name>``, ``shape_adam.v.<name>``...).
+
+        Moments of a parameter that has not been stepped yet are zeros, as in a fresh Rust trainer.
+        """
+        out = {}
+        for prefix, optimizer in (("disc_adam", self.disc_adam), ("shape_adam", self.shape_adam)):
+            for name, param in self.net.named_parameters():
+                state = optimizer.state.get(param, {})
+                for key, moment in (("m", "exp_avg"), ("v", "exp_avg_sq")):
+                    value = state.get(moment, torch.zeros_like(param))
+                    out[f"{prefix}.{key}.{name}"] = value.detach().to("cpu", torch.float32).numpy().copy()
+        return out
+
+    def adam_steps(self) -> dict[str, int]:
+        """Steps taken by each optimiser (``disc_adam``, ``shape_adam``)."""
+        out = {}
+        for prefix, optimizer in (("disc_adam", self.disc_adam), ("shape_adam", self.shape_adam)):
+            steps = [int(s["step"]) for s in optimizer.state.values() if "step" in s]
+            out[prefix] = max(steps, default=0)
+        return out
 
     def add_annotated_demos(self, demos: Sequence[TorchDemo]) -> None:
         """Keep annotated demos for :meth:`train_round` / :meth:`shaping_step` without explicit demos."""

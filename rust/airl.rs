@@ -17,45 +17,25 @@ pub struct Batch {
 }
 
 impl Batch {
-    pub fn new(
-        obs: Array2<f32>,
-        next_obs: Array2<f32>,
-        terminated: Array1<f32>,
-        log_pi: Array1<f32>,
-    ) -> Result<Self> {
+    pub fn new(obs: Array2<f32>, next_obs: Array2<f32>, terminated: Array1<f32>, log_pi: Array1<f32>) -> Result<Self> {
         let n = obs.nrows();
         if n == 0 {
             return Err(value_err!("empty batch: obs has no rows"));
         }
         if next_obs.ncols() != obs.ncols() {
-            return Err(shape_err!(
-                "next_obs has width {} but obs has width {}",
-                next_obs.ncols(),
-                obs.ncols()
-            ));
+            return Err(shape_err!("next_obs has width {} but obs has width {}", next_obs.ncols(), obs.ncols()));
         }
         check_same_len(
             n,
-            &[
-                ("next_obs", next_obs.nrows()),
-                ("terminated", terminated.len()),
-                ("log_pi", log_pi.len()),
-            ],
+            &[("next_obs", next_obs.nrows()), ("terminated", terminated.len()), ("log_pi", log_pi.len())],
         )?;
         check_finite("obs", obs.iter())?;
         check_finite("next_obs", next_obs.iter())?;
         check_finite("log_pi", log_pi.iter())?;
         if let Some(bad) = terminated.iter().find(|&&d| d != 0.0 && d != 1.0) {
-            return Err(value_err!(
-                "terminated must be 0 or 1 (or bool), found {bad}"
-            ));
+            return Err(value_err!("terminated must be 0 or 1 (or bool), found {bad}"));
         }
-        Ok(Batch {
-            obs,
-            next_obs,
-            terminated,
-            log_pi,
-        })
+        Ok(Batch { obs, next_obs, terminated, log_pi })
     }
 
     pub fn len(&self) -> usize {
@@ -157,18 +137,10 @@ pub fn discriminator_loss(
             d_h[i] = -d_logit[i];
             d_h[n + i] = gamma * (1.0 - terminated[i]) * d_logit[i];
         }
-        net.params
-            .reward
-            .backward(&g_cache, &d_logit.view(), &mut grads.reward);
-        net.params
-            .potential
-            .backward(&h_cache, &d_h.view(), &mut grads.potential);
+        net.params.reward.backward(&g_cache, &d_logit.view(), &mut grads.reward);
+        net.params.potential.backward(&h_cache, &d_h.view(), &mut grads.potential);
     }
-    Ok(DiscMetrics {
-        loss,
-        acc_expert: correct_e as f64 / n_e as f64,
-        acc_policy: correct_p as f64 / n_p as f64,
-    })
+    Ok(DiscMetrics { loss, acc_expert: correct_e as f64 / n_e as f64, acc_policy: correct_p as f64 / n_p as f64 })
 }
 
 #[cfg(test)]
@@ -186,9 +158,7 @@ mod tests {
         let expert = random_batch(7, 4, &mut rng);
         let policy = random_batch(5, 4, &mut rng);
         assert_gradients_match_finite_differences(&mut net, |net, grads| {
-            discriminator_loss(net, &expert, &policy, 0.2, grads)
-                .expect("valid")
-                .loss
+            discriminator_loss(net, &expert, &policy, 0.2, grads).expect("valid").loss
         });
     }
 
@@ -220,33 +190,9 @@ mod tests {
         let ok = Batch::new(obs.clone(), obs.clone(), Array1::zeros(3), Array1::zeros(3));
         assert!(ok.is_ok());
         assert!(Batch::new(obs.clone(), obs.clone(), Array1::zeros(2), Array1::zeros(3)).is_err());
-        assert!(Batch::new(
-            obs.clone(),
-            Array2::zeros((3, 3)),
-            Array1::zeros(3),
-            Array1::zeros(3)
-        )
-        .is_err());
-        assert!(Batch::new(
-            obs.clone(),
-            obs.clone(),
-            Array1::from_elem(3, 0.5),
-            Array1::zeros(3)
-        )
-        .is_err());
-        assert!(Batch::new(
-            obs.clone(),
-            obs.clone(),
-            Array1::zeros(3),
-            Array1::from_elem(3, f32::NAN)
-        )
-        .is_err());
-        assert!(Batch::new(
-            Array2::zeros((0, 2)),
-            Array2::zeros((0, 2)),
-            Array1::zeros(0),
-            Array1::zeros(0)
-        )
-        .is_err());
+        assert!(Batch::new(obs.clone(), Array2::zeros((3, 3)), Array1::zeros(3), Array1::zeros(3)).is_err());
+        assert!(Batch::new(obs.clone(), obs.clone(), Array1::from_elem(3, 0.5), Array1::zeros(3)).is_err());
+        assert!(Batch::new(obs.clone(), obs.clone(), Array1::zeros(3), Array1::from_elem(3, f32::NAN)).is_err());
+        assert!(Batch::new(Array2::zeros((0, 2)), Array2::zeros((0, 2)), Array1::zeros(0), Array1::zeros(0)).is_err());
     }
 }

@@ -34,12 +34,7 @@ struct OwnedTensor {
 
 fn f32_tensor(name: String, shape: Vec<usize>, data: &[f32]) -> OwnedTensor {
     let bytes = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-    OwnedTensor {
-        name,
-        dtype: Dtype::F32,
-        shape,
-        bytes,
-    }
+    OwnedTensor { name, dtype: Dtype::F32, shape, bytes }
 }
 
 fn params_tensors(prefix: &str, params: &NetParams) -> Vec<OwnedTensor> {
@@ -71,10 +66,7 @@ fn net_metadata(net: &RewardNet, format: &str) -> HashMap<String, String> {
         ("format".into(), format.into()),
         ("format_version".into(), FORMAT_VERSION.to_string()),
         ("gamma".into(), net.gamma.to_string()),
-        (
-            "hidden".into(),
-            serde_json::to_string(&net.hidden).unwrap_or_default(),
-        ),
+        ("hidden".into(), serde_json::to_string(&net.hidden).unwrap_or_default()),
         ("obs_dim".into(), net.obs_dim.to_string()),
         ("obs_keys".into(), obs_keys),
     ])
@@ -83,16 +75,40 @@ fn net_metadata(net: &RewardNet, format: &str) -> HashMap<String, String> {
 fn serialize(tensors: &[OwnedTensor], metadata: HashMap<String, String>) -> Result<Vec<u8>> {
     let views = tensors
         .iter()
-        .map(|t| {
-            Ok((
-                t.name.clone(),
-                TensorView::new(t.dtype, t.shape.clone(), &t.bytes)?,
-            ))
-        })
+        .map(|t| Ok((t.name.clone(), TensorView::new(t.dtype, t.shape.clone(), &t.bytes)?)))
         .collect::<std::result::Result<Vec<_>, SafeTensorError>>()
         .map_err(|e| file_err!("cannot build tensors for saving: {e}"))?;
-    safetensors::tensor::serialize(views, Some(metadata))
-        .map_err(|e| file_err!("cannot serialise model: {e}"))
+    let bytes =
+        safetensors::tensor::serialize(views, Some(metadata)).map_err(|e| file_err!("cannot serialise model: {e}"))?;
+    canonical_header(bytes)
+}
+
+fn sort_keys(value: serde_json::Value) -> serde_json::Value {
+    match value {
+        serde_json::Value::Object(map) => {
+            let mut entries: Vec<_> = map.into_iter().collect();
+            entries.sort_by(|a, b| a.0.cmp(&b.0));
+            serde_json::Value::Object(entries.into_iter().map(|(k, v)| (k, sort_keys(v))).collect())
+        }
+        other => other,
+    }
+}
+
+/// Rewrites the JSON header with sorted keys (safetensors writes the metadata map in hash order), so
+/// saving the same state twice gives identical bytes.
+fn canonical_header(bytes: Vec<u8>) -> Result<Vec<u8>> {
+    let malformed = || file_err!("internal error: serialised header is malformed");
+    let prefix: [u8; 8] = bytes.get(..8).ok_or_else(malformed)?.try_into().map_err(|_| malformed())?;
+    let n = u64::from_le_bytes(prefix) as usize;
+    let header = bytes.get(8..8 + n).ok_or_else(malformed)?;
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|_| malformed())?;
+    let mut sorted = sort_keys(value).to_string().into_bytes();
+    sorted.resize(sorted.len().next_multiple_of(8), b' ');
+    let mut out = Vec::with_capacity(8 + sorted.len() + bytes.len() - 8 - n);
+    out.extend((sorted.len() as u64).to_le_bytes());
+    out.extend(sorted);
+    out.extend(&bytes[8 + n..]);
+    Ok(out)
 }
 
 pub fn net_to_bytes(net: &RewardNet) -> Result<Vec<u8>> {
@@ -108,29 +124,17 @@ pub fn trainer_to_bytes(trainer: &Trainer) -> Result<Vec<u8>> {
         shape: vec![1],
         bytes: net.norm.count.to_le_bytes().to_vec(),
     });
-    for (prefix, opt) in [
-        ("disc_adam", &trainer.disc_opt),
-        ("shape_adam", &trainer.shape_opt),
-    ] {
+    for (prefix, opt) in [("disc_adam", &trainer.disc_opt), ("shape_adam", &trainer.shape_opt)] {
         tensors.extend(params_tensors(&format!("{prefix}.m."), &opt.m));
         tensors.extend(params_tensors(&format!("{prefix}.v."), &opt.v));
     }
     let mut meta = net_metadata(net, TRAINER_FORMAT);
     let rng = &trainer.rng;
     meta.insert("trainer_config".into(), trainer.config.to_json());
-    meta.insert(
-        "disc_adam_step".into(),
-        trainer.disc_opt.adam.step.to_string(),
-    );
-    meta.insert(
-        "shape_adam_step".into(),
-        trainer.shape_opt.adam.step.to_string(),
-    );
+    meta.insert("disc_adam_step".into(), trainer.disc_opt.adam.step.to_string());
+    meta.insert("shape_adam_step".into(), trainer.shape_opt.adam.step.to_string());
     meta.insert("n_rounds".into(), trainer.n_rounds.to_string());
-    meta.insert(
-        "rng_seed".into(),
-        rng.get_seed().iter().map(|b| format!("{b:02x}")).collect(),
-    );
+    meta.insert("rng_seed".into(), rng.get_seed().iter().map(|b| format!("{b:02x}")).collect());
     meta.insert("rng_stream".into(), rng.get_stream().to_string());
     meta.insert("rng_word_pos".into(), rng.get_word_pos().to_string());
     serialize(&tensors, meta)
@@ -138,18 +142,9 @@ pub fn trainer_to_bytes(trainer: &Trainer) -> Result<Vec<u8>> {
 
 /// Writes `bytes` to a temporary file beside `path`, syncs it, then renames it over `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io_err = |source| CoreError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| file_err!("'{}' is not a file path", path.display()))?;
-    let tmp = path.with_file_name(format!(
-        ".{}.tmp-{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
+    let io_err = |source| CoreError::Io { path: path.display().to_string(), source };
+    let file_name = path.file_name().ok_or_else(|| file_err!("'{}' is not a file path", path.display()))?;
+    let tmp = path.with_file_name(format!(".{}.tmp-{}", file_name.to_string_lossy(), std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -163,10 +158,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 pub fn read_file(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|source| CoreError::Io {
-        path: path.display().to_string(),
-        source,
-    })
+    std::fs::read(path).map_err(|source| CoreError::Io { path: path.display().to_string(), source })
 }
 
 /// A parsed file with error messages that name it.
@@ -178,91 +170,53 @@ struct Parsed<'a> {
 
 impl<'a> Parsed<'a> {
     fn new(bytes: &'a [u8], source: &'a str) -> Result<Self> {
-        let tensors = SafeTensors::deserialize(bytes).map_err(|e| {
-            file_err!("{source}: not a readable safetensors file (truncated or corrupt?): {e}")
-        })?;
-        let (_, header) = SafeTensors::read_metadata(bytes)
-            .map_err(|e| file_err!("{source}: unreadable header: {e}"))?;
+        let tensors = SafeTensors::deserialize(bytes)
+            .map_err(|e| file_err!("{source}: not a readable safetensors file (truncated or corrupt?): {e}"))?;
+        let (_, header) =
+            SafeTensors::read_metadata(bytes).map_err(|e| file_err!("{source}: unreadable header: {e}"))?;
         let meta = header.metadata().clone().unwrap_or_default();
-        Ok(Parsed {
-            tensors,
-            meta,
-            source,
-        })
+        Ok(Parsed { tensors, meta, source })
     }
 
     fn meta(&self, key: &str) -> Result<&str> {
-        self.meta
-            .get(key)
-            .map(String::as_str)
-            .ok_or_else(|| file_err!("{}: metadata lacks '{key}'", self.source))
+        self.meta.get(key).map(String::as_str).ok_or_else(|| file_err!("{}: metadata lacks '{key}'", self.source))
     }
 
     fn parse<T: std::str::FromStr>(&self, key: &str) -> Result<T> {
         let text = self.meta(key)?;
-        text.parse().map_err(|_| {
-            file_err!(
-                "{}: metadata '{key}' has an invalid value '{text}'",
-                self.source
-            )
-        })
+        text.parse().map_err(|_| file_err!("{}: metadata '{key}' has an invalid value '{text}'", self.source))
     }
 
     fn json<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T> {
         let text = self.meta(key)?;
-        serde_json::from_str(text).map_err(|_| {
-            file_err!(
-                "{}: metadata '{key}' has an invalid value '{text}'",
-                self.source
-            )
-        })
+        serde_json::from_str(text)
+            .map_err(|_| file_err!("{}: metadata '{key}' has an invalid value '{text}'", self.source))
     }
 
     fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<TensorView<'a>> {
-        let view = self
-            .tensors
-            .tensor(name)
-            .map_err(|_| file_err!("{}: missing tensor '{name}'", self.source))?;
+        let view = self.tensors.tensor(name).map_err(|_| file_err!("{}: missing tensor '{name}'", self.source))?;
         if view.dtype() != dtype {
-            return Err(file_err!(
-                "{}: tensor '{name}' has dtype {:?}, expected {dtype:?}",
-                self.source,
-                view.dtype()
-            ));
+            return Err(file_err!("{}: tensor '{name}' has dtype {:?}, expected {dtype:?}", self.source, view.dtype()));
         }
         if view.shape() != shape {
-            return Err(file_err!(
-                "{}: tensor '{name}' has shape {:?}, expected {shape:?}",
-                self.source,
-                view.shape()
-            ));
+            return Err(file_err!("{}: tensor '{name}' has shape {:?}, expected {shape:?}", self.source, view.shape()));
         }
         Ok(view)
     }
 
     fn floats(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
         let view = self.raw(name, Dtype::F32, shape)?;
-        let values: Vec<f32> = view
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let values: Vec<f32> =
+            view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         if values.iter().any(|v| !v.is_finite()) {
-            return Err(file_err!(
-                "{}: tensor '{name}' contains NaN or Inf",
-                self.source
-            ));
+            return Err(file_err!("{}: tensor '{name}' contains NaN or Inf", self.source));
         }
         Ok(values)
     }
 
     /// Fills `into` (whose shape is the expected one) with the tensors named `prefix` + its names.
     fn fill_params(&self, prefix: &str, into: &mut NetParams) -> Result<()> {
-        let expected: Vec<(String, Vec<usize>)> = into
-            .named_tensors()
-            .into_iter()
-            .map(|(n, s, _)| (n, s))
-            .collect();
+        let expected: Vec<(String, Vec<usize>)> = into.named_tensors().into_iter().map(|(n, s, _)| (n, s)).collect();
         for ((name, shape), slot) in expected.iter().zip(into.slices_mut()) {
             slot.copy_from_slice(&self.floats(&format!("{prefix}{name}"), shape)?);
         }
@@ -273,10 +227,7 @@ impl<'a> Parsed<'a> {
 fn net_from_parsed(file: &Parsed, formats: &[&str]) -> Result<RewardNet> {
     let format = file.meta("format")?;
     if !formats.contains(&format) {
-        return Err(file_err!(
-            "{}: format '{format}' is not one of {formats:?}",
-            file.source
-        ));
+        return Err(file_err!("{}: format '{format}' is not one of {formats:?}", file.source));
     }
     let version: u32 = file.parse("format_version")?;
     if version != FORMAT_VERSION {
@@ -295,16 +246,9 @@ fn net_from_parsed(file: &Parsed, formats: &[&str]) -> Result<RewardNet> {
     let mean = file.floats("obs_mean", &[obs_dim])?;
     let var = file.floats("obs_var", &[obs_dim])?;
     if var.iter().any(|&v| v < 0.0) {
-        return Err(file_err!(
-            "{}: tensor 'obs_var' has negative entries",
-            file.source
-        ));
+        return Err(file_err!("{}: tensor 'obs_var' has negative entries", file.source));
     }
-    net.norm = RunningNorm {
-        mean: Array1::from(mean),
-        var: Array1::from(var),
-        count: 0.0,
-    };
+    net.norm = RunningNorm { mean: Array1::from(mean), var: Array1::from(var), count: 0.0 };
     Ok(net)
 }
 
@@ -316,21 +260,15 @@ pub fn net_from_bytes(bytes: &[u8], source: &str) -> Result<RewardNet> {
 pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<Trainer> {
     let file = Parsed::new(bytes, source)?;
     let net = net_from_parsed(&file, &[TRAINER_FORMAT])?;
-    let config = TrainerConfig::from_json(file.meta("trainer_config")?)
-        .map_err(|e| file_err!("{source}: {e}"))?;
+    let config = TrainerConfig::from_json(file.meta("trainer_config")?).map_err(|e| file_err!("{source}: {e}"))?;
     if config.hidden != net.hidden || (config.gamma - net.gamma).abs() > 0.0 {
-        return Err(file_err!(
-            "{source}: trainer_config disagrees with the net's hidden/gamma metadata"
-        ));
+        return Err(file_err!("{source}: trainer_config disagrees with the net's hidden/gamma metadata"));
     }
-    let mut trainer = Trainer::new(net.obs_dim, config, net.obs_keys.clone())
-        .map_err(|e| file_err!("{source}: {e}"))?;
+    let mut trainer =
+        Trainer::new(net.obs_dim, config, net.obs_keys.clone()).map_err(|e| file_err!("{source}: {e}"))?;
     let count = file.raw("obs_count", Dtype::F64, &[1])?.data();
-    let count = f64::from_le_bytes(
-        count
-            .try_into()
-            .map_err(|_| file_err!("{source}: tensor 'obs_count' is malformed"))?,
-    );
+    let count =
+        f64::from_le_bytes(count.try_into().map_err(|_| file_err!("{source}: tensor 'obs_count' is malformed"))?);
     trainer.net = net;
     trainer.net.norm.count = count;
     for (prefix, opt, step_key) in [
@@ -344,8 +282,7 @@ pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<Trainer> {
     }
     trainer.n_rounds = file.parse("n_rounds")?;
     let seed_hex = file.meta("rng_seed")?;
-    let seed = parse_seed(seed_hex)
-        .ok_or_else(|| file_err!("{source}: metadata 'rng_seed' is not 64 hex digits"))?;
+    let seed = parse_seed(seed_hex).ok_or_else(|| file_err!("{source}: metadata 'rng_seed' is not 64 hex digits"))?;
     let mut rng: ChaCha8Rng = rand::SeedableRng::from_seed(seed);
     rng.set_stream(file.parse("rng_stream")?);
     rng.set_word_pos(file.parse("rng_word_pos")?);
@@ -373,8 +310,7 @@ mod tests {
 
     #[test]
     fn reward_net_round_trips() {
-        let mut net =
-            RewardNet::new(5, &[8, 4], 0.95, 3, Some(vec!["a".into(), "b".into()])).expect("valid");
+        let mut net = RewardNet::new(5, &[8, 4], 0.95, 3, Some(vec!["a".into(), "b".into()])).expect("valid");
         net.norm.mean.fill(0.5);
         let bytes = net_to_bytes(&net).expect("ok");
         let back = net_from_bytes(&bytes, "mem").expect("ok");
@@ -411,10 +347,8 @@ mod tests {
         assert!(net_from_bytes(b"not a model at all", "junk").is_err());
         assert!(net_from_bytes(&[], "empty").is_err());
         assert!(trainer_from_bytes(&bytes, "net-only").is_err());
-        let text = format!(
-            "{:?}",
-            net_from_bytes(&bytes[..20], "cut.safetensors").expect_err("cut")
-        );
+        assert_eq!(net_to_bytes(&net).expect("ok"), bytes, "saving is deterministic");
+        let text = format!("{:?}", net_from_bytes(&bytes[..20], "cut.safetensors").expect_err("cut"));
         assert!(text.contains("cut.safetensors"));
     }
 }

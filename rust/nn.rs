@@ -7,13 +7,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 /// `c = alpha · a · b + beta · c`; the one place the matrix-multiply kernel is chosen.
-pub fn matmul(
-    alpha: f32,
-    a: &ArrayView2<f32>,
-    b: &ArrayView2<f32>,
-    beta: f32,
-    c: &mut ArrayViewMut2<f32>,
-) {
+pub fn matmul(alpha: f32, a: &ArrayView2<f32>, b: &ArrayView2<f32>, beta: f32, c: &mut ArrayViewMut2<f32>) {
     ndarray::linalg::general_mat_mul(alpha, a, b, beta, c);
 }
 
@@ -30,17 +24,13 @@ impl Dense {
     /// torch.nn.Linear's default init: weight and bias uniform in ±1/sqrt(in).
     fn init(n_in: usize, n_out: usize, rng: &mut ChaCha8Rng) -> Self {
         let bound = 1.0 / (n_in as f32).sqrt();
-        let weight =
-            Array2::from_shape_simple_fn((n_out, n_in), || rng.random_range(-bound..bound));
+        let weight = Array2::from_shape_simple_fn((n_out, n_in), || rng.random_range(-bound..bound));
         let bias = Array1::from_shape_simple_fn(n_out, || rng.random_range(-bound..bound));
         Dense { weight, bias }
     }
 
     fn zeros(n_in: usize, n_out: usize) -> Self {
-        Dense {
-            weight: Array2::zeros((n_out, n_in)),
-            bias: Array1::zeros(n_out),
-        }
+        Dense { weight: Array2::zeros((n_out, n_in)), bias: Array1::zeros(n_out) }
     }
 
     /// `x · Wᵀ + b`.
@@ -74,20 +64,13 @@ impl Mlp {
 
     pub fn init(n_in: usize, hidden: &[usize], rng: &mut ChaCha8Rng) -> Self {
         let sizes = Self::sizes(n_in, hidden);
-        let layers = sizes
-            .windows(2)
-            .map(|w| Dense::init(w[0], w[1], rng))
-            .collect();
+        let layers = sizes.windows(2).map(|w| Dense::init(w[0], w[1], rng)).collect();
         Mlp { layers }
     }
 
     /// An all-zero MLP of the same shape (gradients, Adam moments).
     pub fn zeros_like(&self) -> Self {
-        let layers = self
-            .layers
-            .iter()
-            .map(|l| Dense::zeros(l.weight.ncols(), l.weight.nrows()))
-            .collect();
+        let layers = self.layers.iter().map(|l| Dense::zeros(l.weight.ncols(), l.weight.nrows())).collect();
         Mlp { layers }
     }
 
@@ -125,26 +108,14 @@ impl Mlp {
         for (l, layer) in self.layers.iter().enumerate().rev() {
             let input = &cache.inputs[l];
             let grad = &mut grads.layers[l];
-            matmul(
-                1.0,
-                &d_z.t(),
-                &input.view(),
-                1.0,
-                &mut grad.weight.view_mut(),
-            );
+            matmul(1.0, &d_z.t(), &input.view(), 1.0, &mut grad.weight.view_mut());
             grad.bias += &d_z.sum_axis(Axis(0));
             if l == 0 {
                 break;
             }
             // ∂L/∂a for the previous activation, masked by ReLU' (the cached input is relu(z) > 0 iff z > 0).
             let mut d_a = Array2::zeros(input.raw_dim());
-            matmul(
-                1.0,
-                &d_z.view(),
-                &layer.weight.view(),
-                0.0,
-                &mut d_a.view_mut(),
-            );
+            matmul(1.0, &d_z.view(), &layer.weight.view(), 0.0, &mut d_a.view_mut());
             Zip::from(&mut d_a).and(input).for_each(|d, &a| {
                 if a <= 0.0 {
                     *d = 0.0;
@@ -158,16 +129,9 @@ impl Mlp {
     pub fn tensors(&self) -> Vec<(String, Vec<usize>, &[f32])> {
         let mut out = Vec::with_capacity(2 * self.layers.len());
         for (l, layer) in self.layers.iter().enumerate() {
-            let w = layer
-                .weight
-                .as_slice()
-                .expect("weights are standard layout");
+            let w = layer.weight.as_slice().expect("weights are standard layout");
             let b = layer.bias.as_slice().expect("biases are standard layout");
-            out.push((
-                format!("{}.weight", 2 * l),
-                layer.weight.shape().to_vec(),
-                w,
-            ));
+            out.push((format!("{}.weight", 2 * l), layer.weight.shape().to_vec(), w));
             out.push((format!("{}.bias", 2 * l), vec![layer.bias.len()], b));
         }
         out
@@ -177,18 +141,8 @@ impl Mlp {
     pub fn slices_mut(&mut self) -> Vec<&mut [f32]> {
         let mut out = Vec::with_capacity(2 * self.layers.len());
         for layer in &mut self.layers {
-            out.push(
-                layer
-                    .weight
-                    .as_slice_mut()
-                    .expect("weights are standard layout"),
-            );
-            out.push(
-                layer
-                    .bias
-                    .as_slice_mut()
-                    .expect("biases are standard layout"),
-            );
+            out.push(layer.weight.as_slice_mut().expect("weights are standard layout"));
+            out.push(layer.bias.as_slice_mut().expect("biases are standard layout"));
         }
         out
     }
@@ -218,13 +172,7 @@ pub struct Adam {
 
 impl Adam {
     /// One update of `params` from `grads`, with first/second moments `m`, `v` (same layout).
-    pub fn update(
-        &mut self,
-        params: Vec<&mut [f32]>,
-        grads: Vec<&[f32]>,
-        m: Vec<&mut [f32]>,
-        v: Vec<&mut [f32]>,
-    ) {
+    pub fn update(&mut self, params: Vec<&mut [f32]>, grads: Vec<&[f32]>, m: Vec<&mut [f32]>, v: Vec<&mut [f32]>) {
         self.step += 1;
         let t = self.step as i32;
         let bias1 = 1.0 - self.beta1.powi(t);
@@ -255,11 +203,7 @@ pub const NORM_EPS: f32 = 1e-8;
 
 impl RunningNorm {
     pub fn new(dim: usize) -> Self {
-        RunningNorm {
-            mean: Array1::zeros(dim),
-            var: Array1::ones(dim),
-            count: 0.0,
-        }
+        RunningNorm { mean: Array1::zeros(dim), var: Array1::ones(dim), count: 0.0 }
     }
 
     /// Merge a batch's statistics (Chan et al.), computed in f64 and stored as f32.
@@ -272,11 +216,7 @@ impl RunningNorm {
         for j in 0..x.ncols() {
             let col = x.slice(s![.., j]);
             let mean_b = col.iter().map(|&v| v as f64).sum::<f64>() / n_b;
-            let var_b = col
-                .iter()
-                .map(|&v| (v as f64 - mean_b).powi(2))
-                .sum::<f64>()
-                / n_b;
+            let var_b = col.iter().map(|&v| (v as f64 - mean_b).powi(2)).sum::<f64>() / n_b;
             let (mean, var) = (self.mean[j] as f64, self.var[j] as f64);
             let delta = mean_b - mean;
             let m2 = var * self.count + var_b * n_b + delta * delta * self.count * n_b / total;
@@ -291,10 +231,7 @@ impl RunningNorm {
         let scale = self.var.mapv(|v| 1.0 / (v + NORM_EPS).sqrt());
         let mut out = x.to_owned();
         Zip::from(out.rows_mut()).for_each(|mut row| {
-            Zip::from(&mut row)
-                .and(&self.mean)
-                .and(&scale)
-                .for_each(|v, &m, &s| *v = (*v - m) * s);
+            Zip::from(&mut row).and(&self.mean).and(&scale).for_each(|v, &m, &s| *v = (*v - m) * s);
         });
         out
     }
@@ -321,12 +258,8 @@ mod tests {
             let (g, g_cache) = net.params.reward.forward_train(x.clone());
             let (h, h_cache) = net.params.potential.forward_train(x.clone());
             if let Some(grads) = grads {
-                net.params
-                    .reward
-                    .backward(&g_cache, &c.view(), &mut grads.reward);
-                net.params
-                    .potential
-                    .backward(&h_cache, &c_h.view(), &mut grads.potential);
+                net.params.reward.backward(&g_cache, &c.view(), &mut grads.reward);
+                net.params.potential.backward(&h_cache, &c_h.view(), &mut grads.potential);
             }
             (g.dot(&c) + h.dot(&c_h)) as f64
         });
@@ -342,8 +275,7 @@ mod tests {
             let (l0, l1) = (&mlp.layers[0], &mlp.layers[1]);
             let mut expected = l1.bias[0];
             for j in 0..4 {
-                let z: f32 =
-                    l0.bias[j] + (0..3).map(|k| l0.weight[[j, k]] * x[[r, k]]).sum::<f32>();
+                let z: f32 = l0.bias[j] + (0..3).map(|k| l0.weight[[j, k]] * x[[r, k]]).sum::<f32>();
                 expected += l1.weight[[0, j]] * z.max(0.0);
             }
             assert!((out[r] - expected).abs() < 1e-6);
@@ -366,14 +298,7 @@ mod tests {
         let mut p = vec![1.0f32, -2.0, 0.5];
         let g = vec![0.3f32, -4.0, 0.0];
         let (mut m, mut v) = (vec![0.0f32; 3], vec![0.0f32; 3]);
-        let mut adam = Adam {
-            lr: 0.1,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.0,
-            step: 0,
-        };
+        let mut adam = Adam { lr: 0.1, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0, step: 0 };
         adam.update(vec![&mut p], vec![&g], vec![&mut m], vec![&mut v]);
         assert!((p[0] - 0.9).abs() < 1e-5 && (p[1] + 1.9).abs() < 1e-5 && p[2] == 0.5);
         // Known second step value: m = 0.9*0.03+0.1*0.3, v from the same gradient, bias-corrected.

@@ -7,16 +7,14 @@ use std::path::PathBuf;
 use ndarray::{Array1, Array2, ArrayD, Ix1, Ix2};
 use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict, PyType};
+use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
 
 use crate::airl::Batch;
 use crate::error::CoreError;
 use crate::io;
 use crate::reward::{NetParams, RewardNet as CoreRewardNet};
 use crate::shaping::Demo;
-use crate::trainer::{
-    add_disc_metrics, add_shaping_metrics, Metrics, Trainer as CoreTrainer, TrainerConfig,
-};
+use crate::trainer::{add_disc_metrics, add_shaping_metrics, Metrics, Trainer as CoreTrainer, TrainerConfig};
 
 /// Calls shorter than this many rows keep the GIL (releasing it costs more than the work).
 const DETACH_MIN_ROWS: usize = 64;
@@ -31,11 +29,7 @@ fn to_py_err(err: CoreError) -> PyErr {
     };
     let message = err.to_string();
     Python::attach(|py| {
-        match py
-            .import("phirl_gym.errors")
-            .and_then(|m| m.getattr(class))
-            .and_then(|c| Ok(c.cast_into::<PyType>()?))
-        {
+        match py.import("phirl_gym.errors").and_then(|m| m.getattr(class)).and_then(|c| Ok(c.cast_into::<PyType>()?)) {
             Ok(cls) => PyErr::from_type(cls, message),
             Err(import_error) => import_error,
         }
@@ -64,51 +58,45 @@ fn array_of<T: numpy::Element + Clone>(
         Err(_) => {
             let np = obj.py().import("numpy")?;
             let converted = np.call_method1("asarray", (obj, dtype)).map_err(|e| {
-                to_py_err(CoreError::Value(format!(
-                    "{field} cannot be converted to a {dtype} array: {e}"
-                )))
+                to_py_err(CoreError::Value(format!("{field} cannot be converted to a {dtype} array: {e}")))
             })?;
             converted.cast_into::<PyArrayDyn<T>>()?
         }
     };
     if array.ndim() != ndim {
-        let expected = if ndim == 2 {
-            "2-D (N, obs_dim)"
-        } else {
-            "1-D (N,)"
-        };
-        return Err(to_py_err(CoreError::Shape(format!(
-            "{field} must be {expected}, got shape {:?}",
-            array.shape()
-        ))));
+        let expected = if ndim == 2 { "2-D (N, obs_dim)" } else { "1-D (N,)" };
+        return Err(to_py_err(CoreError::Shape(format!("{field} must be {expected}, got shape {:?}", array.shape()))));
     }
-    let view = array
-        .try_readonly()
-        .map_err(|e| to_py_err(CoreError::Value(format!("{field} cannot be read: {e}"))))?;
+    let view = array.try_readonly().map_err(|e| to_py_err(CoreError::Value(format!("{field} cannot be read: {e}"))))?;
     Ok(view.as_array().as_standard_layout().into_owned())
 }
 
+fn non_negative(value: i64, field: &str) -> PyResult<usize> {
+    usize::try_from(value)
+        .map_err(|_| to_py_err(CoreError::Config(format!("{field} must be non-negative, got {value}"))))
+}
+
+fn indices(values: &[i64]) -> PyResult<Vec<usize>> {
+    values
+        .iter()
+        .map(|&i| {
+            usize::try_from(i)
+                .map_err(|_| to_py_err(CoreError::Value(format!("demo index {i} out of range (indices start at 0)"))))
+        })
+        .collect()
+}
+
 fn matrix(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Array2<f32>> {
-    Ok(array_of::<f32>(obj, field, 2, "float32")?
-        .into_dimensionality::<Ix2>()
-        .expect("ndim checked"))
+    Ok(array_of::<f32>(obj, field, 2, "float32")?.into_dimensionality::<Ix2>().expect("ndim checked"))
 }
 
 fn vector(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Array1<f32>> {
-    Ok(array_of::<f32>(obj, field, 1, "float32")?
-        .into_dimensionality::<Ix1>()
-        .expect("ndim checked"))
+    Ok(array_of::<f32>(obj, field, 1, "float32")?.into_dimensionality::<Ix1>().expect("ndim checked"))
 }
 
-fn tensors_dict<'py>(
-    py: Python<'py>,
-    params: &NetParams,
-    prefix: &str,
-    dict: &Bound<'py, PyDict>,
-) -> PyResult<()> {
+fn tensors_dict<'py>(py: Python<'py>, params: &NetParams, prefix: &str, dict: &Bound<'py, PyDict>) -> PyResult<()> {
     for (name, shape, data) in params.named_tensors() {
-        let array =
-            ArrayD::from_shape_vec(shape, data.to_vec()).expect("tensor shape matches its data");
+        let array = ArrayD::from_shape_vec(shape, data.to_vec()).expect("tensor shape matches its data");
         dict.set_item(format!("{prefix}{name}"), array.into_pyarray(py))?;
     }
     Ok(())
@@ -137,11 +125,7 @@ fn eval_reward<'py>(
             net.reward(&obs.view())
         }
     };
-    let out = if obs.nrows() >= DETACH_MIN_ROWS {
-        py.detach(run)
-    } else {
-        run()
-    };
+    let out = if obs.nrows() >= DETACH_MIN_ROWS { py.detach(run) } else { run() };
     Ok(out.py()?.into_pyarray(py))
 }
 
@@ -152,17 +136,10 @@ fn eval_shaped<'py>(
     next_obs: &Bound<'py, PyAny>,
     terminated: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
-    let (obs, next_obs, terminated) = (
-        matrix(obs, "obs")?,
-        matrix(next_obs, "next_obs")?,
-        vector(terminated, "terminated")?,
-    );
+    let (obs, next_obs, terminated) =
+        (matrix(obs, "obs")?, matrix(next_obs, "next_obs")?, vector(terminated, "terminated")?);
     let run = || net.shaped(&obs.view(), &next_obs.view(), &terminated.view());
-    let out = if obs.nrows() >= DETACH_MIN_ROWS {
-        py.detach(run)
-    } else {
-        run()
-    };
+    let out = if obs.nrows() >= DETACH_MIN_ROWS { py.detach(run) } else { run() };
     Ok(out.py()?.into_pyarray(py))
 }
 
@@ -176,16 +153,11 @@ pub struct RewardNet {
 impl RewardNet {
     #[new]
     #[pyo3(signature = (obs_dim, hidden = vec![256, 256], gamma = 0.99, seed = 0, obs_keys = None))]
-    fn new(
-        obs_dim: usize,
-        hidden: Vec<usize>,
-        gamma: f32,
-        seed: u64,
-        obs_keys: Option<Vec<String>>,
-    ) -> PyResult<Self> {
-        Ok(RewardNet {
-            inner: CoreRewardNet::new(obs_dim, &hidden, gamma, seed, obs_keys).py()?,
-        })
+    fn new(obs_dim: i64, hidden: Vec<i64>, gamma: f32, seed: i64, obs_keys: Option<Vec<String>>) -> PyResult<Self> {
+        let obs_dim = non_negative(obs_dim, "obs_dim")?;
+        let hidden = hidden.into_iter().map(|h| non_negative(h, "hidden")).collect::<PyResult<Vec<_>>>()?;
+        let seed = non_negative(seed, "seed")? as u64;
+        Ok(RewardNet { inner: CoreRewardNet::new(obs_dim, &hidden, gamma, seed, obs_keys).py()? })
     }
 
     #[getter]
@@ -194,8 +166,8 @@ impl RewardNet {
     }
 
     #[getter]
-    fn hidden(&self) -> Vec<usize> {
-        self.inner.hidden.clone()
+    fn hidden<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        PyTuple::new(py, &self.inner.hidden)
     }
 
     #[getter]
@@ -218,19 +190,11 @@ impl RewardNet {
         self.inner.norm.var.clone().into_pyarray(py)
     }
 
-    fn reward<'py>(
-        &self,
-        py: Python<'py>,
-        obs: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+    fn reward<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
         eval_reward(py, &self.inner, obs, false)
     }
 
-    fn potential<'py>(
-        &self,
-        py: Python<'py>,
-        obs: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+    fn potential<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
         eval_reward(py, &self.inner, obs, true)
     }
 
@@ -256,9 +220,7 @@ impl RewardNet {
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let bytes = py.detach(|| io::read_file(&path)).py()?;
-        Ok(RewardNet {
-            inner: io::net_from_bytes(&bytes, &path.display().to_string()).py()?,
-        })
+        Ok(RewardNet { inner: io::net_from_bytes(&bytes, &path.display().to_string()).py()? })
     }
 
     fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
@@ -267,23 +229,16 @@ impl RewardNet {
 
     #[staticmethod]
     fn from_bytes(data: &[u8]) -> PyResult<Self> {
-        Ok(RewardNet {
-            inner: io::net_from_bytes(data, "<bytes>").py()?,
-        })
+        Ok(RewardNet { inner: io::net_from_bytes(data, "<bytes>").py()? })
     }
 
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
         let from_bytes = slf.get_type().getattr("from_bytes")?;
         Ok((from_bytes, (slf.get().to_bytes(slf.py())?,)))
     }
 
     fn __repr__(&self) -> String {
-        format!(
-            "RewardNet(obs_dim={}, hidden={:?}, gamma={})",
-            self.inner.obs_dim, self.inner.hidden, self.inner.gamma
-        )
+        format!("RewardNet(obs_dim={}, hidden={:?}, gamma={})", self.inner.obs_dim, self.inner.hidden, self.inner.gamma)
     }
 }
 
@@ -330,18 +285,13 @@ pub struct AnnotatedDemo {
 #[pymethods]
 impl AnnotatedDemo {
     #[new]
-    fn new(
-        states: &Bound<'_, PyAny>,
-        boundaries: &Bound<'_, PyAny>,
-        progress: &Bound<'_, PyAny>,
-    ) -> PyResult<Self> {
-        let bounds = array_of::<i64>(boundaries, "boundaries", 1, "int64")?;
+    fn new(states: &Bound<'_, PyAny>, boundaries: &Bound<'_, PyAny>, progress: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let bounds = array_of::<f64>(boundaries, "boundaries", 1, "float64")?;
+        if let Some(b) = bounds.iter().find(|b| b.fract() != 0.0 || !b.is_finite()) {
+            return Err(to_py_err(CoreError::Value(format!("boundaries must be integers (state indices), found {b}"))));
+        }
         let progress = vector(progress, "progress")?;
-        let demo = Demo::new(
-            matrix(states, "states")?,
-            bounds.iter().copied().collect(),
-            progress.to_vec(),
-        );
+        let demo = Demo::new(matrix(states, "states")?, bounds.iter().map(|&b| b as i64).collect(), progress.to_vec());
         Ok(AnnotatedDemo { inner: demo.py()? })
     }
 
@@ -379,22 +329,18 @@ impl Trainer {
     #[pyo3(signature = (obs_dim, config = None, obs_keys = None))]
     fn new(
         py: Python<'_>,
-        obs_dim: usize,
+        obs_dim: i64,
         config: Option<&Bound<'_, PyAny>>,
         obs_keys: Option<Vec<String>>,
     ) -> PyResult<Self> {
+        let obs_dim = non_negative(obs_dim, "obs_dim")?;
         let config = match config {
             Some(c) => c.clone(),
-            None => py
-                .import("phirl_gym.config")?
-                .getattr("TrainerConfig")?
-                .call0()?,
+            None => py.import("phirl_gym.config")?.getattr("TrainerConfig")?.call0()?,
         };
         let json: String = config.call_method0("to_json")?.extract()?;
         let config = TrainerConfig::from_json(&json).py()?;
-        Ok(Trainer {
-            inner: CoreTrainer::new(obs_dim, config, obs_keys).py()?,
-        })
+        Ok(Trainer { inner: CoreTrainer::new(obs_dim, config, obs_keys).py()? })
     }
 
     #[getter]
@@ -404,12 +350,8 @@ impl Trainer {
 
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let data = py
-            .import("json")?
-            .call_method1("loads", (self.inner.config.to_json(),))?;
-        py.import("phirl_gym.config")?
-            .getattr("TrainerConfig")?
-            .call_method1("from_dict", (data,))
+        let data = py.import("json")?.call_method1("loads", (self.inner.config.to_json(),))?;
+        py.import("phirl_gym.config")?.getattr("TrainerConfig")?.call_method1("from_dict", (data,))
     }
 
     #[getter]
@@ -423,9 +365,7 @@ impl Trainer {
     }
 
     fn add_annotated_demos(&mut self, demos: Vec<PyRef<'_, AnnotatedDemo>>) -> PyResult<()> {
-        self.inner
-            .add_demos(demos.iter().map(|d| d.inner.clone()).collect())
-            .py()
+        self.inner.add_demos(demos.iter().map(|d| d.inner.clone()).collect()).py()
     }
 
     fn train_round(
@@ -454,15 +394,10 @@ impl Trainer {
     }
 
     #[pyo3(signature = (demo_indices = None))]
-    fn shaping_step(
-        &mut self,
-        py: Python<'_>,
-        demo_indices: Option<Vec<usize>>,
-    ) -> PyResult<Metrics> {
+    fn shaping_step(&mut self, py: Python<'_>, demo_indices: Option<Vec<i64>>) -> PyResult<Metrics> {
+        let demo_indices = demo_indices.map(|d| indices(&d)).transpose()?;
         let trainer = &mut self.inner;
-        let l = py
-            .detach(|| trainer.shaping_step(demo_indices.as_deref()))
-            .py()?;
+        let l = py.detach(|| trainer.shaping_step(demo_indices.as_deref())).py()?;
         let mut metrics = BTreeMap::new();
         add_shaping_metrics(&mut metrics, &l, 1.0);
         Ok(metrics)
@@ -485,36 +420,25 @@ impl Trainer {
     fn shaping_gradients<'py>(
         &self,
         py: Python<'py>,
-        demo_indices: Vec<usize>,
+        demo_indices: Vec<i64>,
     ) -> PyResult<(Metrics, Bound<'py, PyDict>)> {
+        let demo_indices = indices(&demo_indices)?;
         let trainer = &self.inner;
-        let (l, grads) = py
-            .detach(|| trainer.shaping_gradients(&demo_indices))
-            .py()?;
+        let (l, grads) = py.detach(|| trainer.shaping_gradients(&demo_indices)).py()?;
         let mut metrics = BTreeMap::new();
         add_shaping_metrics(&mut metrics, &l, 1.0);
         Ok((metrics, gradients_dict(py, &grads)?))
     }
 
     fn reward_net(&self) -> RewardNet {
-        RewardNet {
-            inner: self.inner.net.clone(),
-        }
+        RewardNet { inner: self.inner.net.clone() }
     }
 
-    fn reward<'py>(
-        &self,
-        py: Python<'py>,
-        obs: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+    fn reward<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
         eval_reward(py, &self.inner.net, obs, false)
     }
 
-    fn potential<'py>(
-        &self,
-        py: Python<'py>,
-        obs: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+    fn potential<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
         eval_reward(py, &self.inner.net, obs, true)
     }
 
@@ -530,14 +454,8 @@ impl Trainer {
 
     fn state_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let dict = net_state_dict(py, &self.inner.net)?;
-        dict.set_item(
-            "obs_count",
-            Array1::from_elem(1, self.inner.net.norm.count).into_pyarray(py),
-        )?;
-        for (prefix, opt) in [
-            ("disc_adam", &self.inner.disc_opt),
-            ("shape_adam", &self.inner.shape_opt),
-        ] {
+        dict.set_item("obs_count", Array1::from_elem(1, self.inner.net.norm.count).into_pyarray(py))?;
+        for (prefix, opt) in [("disc_adam", &self.inner.disc_opt), ("shape_adam", &self.inner.shape_opt)] {
             tensors_dict(py, &opt.m, &format!("{prefix}.m."), &dict)?;
             tensors_dict(py, &opt.v, &format!("{prefix}.v."), &dict)?;
         }
@@ -546,16 +464,13 @@ impl Trainer {
 
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         let trainer = &self.inner;
-        py.detach(|| io::write_atomic(&path, &io::trainer_to_bytes(trainer)?))
-            .py()
+        py.detach(|| io::write_atomic(&path, &io::trainer_to_bytes(trainer)?)).py()
     }
 
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let bytes = py.detach(|| io::read_file(&path)).py()?;
-        Ok(Trainer {
-            inner: io::trainer_from_bytes(&bytes, &path.display().to_string()).py()?,
-        })
+        Ok(Trainer { inner: io::trainer_from_bytes(&bytes, &path.display().to_string()).py()? })
     }
 
     fn __repr__(&self) -> String {

@@ -18,30 +18,20 @@ pub struct NetParams {
 
 impl NetParams {
     pub fn zeros_like(&self) -> Self {
-        NetParams {
-            reward: self.reward.zeros_like(),
-            potential: self.potential.zeros_like(),
-        }
+        NetParams { reward: self.reward.zeros_like(), potential: self.potential.zeros_like() }
     }
 
     /// `(name, shape, data)` of every tensor in state-dict order: `reward.*` then `potential.*`.
     pub fn named_tensors(&self) -> Vec<(String, Vec<usize>, &[f32])> {
         let mut out = Vec::new();
         for (prefix, mlp) in [("reward", &self.reward), ("potential", &self.potential)] {
-            out.extend(
-                mlp.tensors()
-                    .into_iter()
-                    .map(|(n, shape, d)| (format!("{prefix}.{n}"), shape, d)),
-            );
+            out.extend(mlp.tensors().into_iter().map(|(n, shape, d)| (format!("{prefix}.{n}"), shape, d)));
         }
         out
     }
 
     pub fn slices(&self) -> Vec<&[f32]> {
-        self.named_tensors()
-            .into_iter()
-            .map(|(_, _, d)| d)
-            .collect()
+        self.named_tensors().into_iter().map(|(_, _, d)| d).collect()
     }
 
     pub fn slices_mut(&mut self) -> Vec<&mut [f32]> {
@@ -64,13 +54,7 @@ pub struct RewardNet {
 
 impl RewardNet {
     /// A fresh net; `g` then `h` are initialised from one ChaCha8 stream seeded with `seed`.
-    pub fn new(
-        obs_dim: usize,
-        hidden: &[usize],
-        gamma: f32,
-        seed: u64,
-        obs_keys: Option<Vec<String>>,
-    ) -> Result<Self> {
+    pub fn new(obs_dim: usize, hidden: &[usize], gamma: f32, seed: u64, obs_keys: Option<Vec<String>>) -> Result<Self> {
         validate_architecture(obs_dim, hidden, gamma, obs_keys.as_deref())?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let reward = Mlp::init(obs_dim, hidden, &mut rng);
@@ -110,21 +94,12 @@ impl RewardNet {
     ) -> Result<Array1<f32>> {
         self.check_obs("obs", obs)?;
         self.check_obs("next_obs", next_obs)?;
-        check_same_len(
-            obs.nrows(),
-            &[
-                ("next_obs", next_obs.nrows()),
-                ("terminated", terminated.len()),
-            ],
-        )?;
+        check_same_len(obs.nrows(), &[("next_obs", next_obs.nrows()), ("terminated", terminated.len())])?;
         check_finite("terminated", terminated.iter())?;
         let x = self.normalize(obs);
         let g = self.params.reward.forward(&x.view());
         let h = self.params.potential.forward(&x.view());
-        let h_next = self
-            .params
-            .potential
-            .forward(&self.normalize(next_obs).view());
+        let h_next = self.params.potential.forward(&self.normalize(next_obs).view());
         let gamma = self.gamma;
         Ok(ndarray::Zip::from(&g)
             .and(&h)
@@ -147,19 +122,12 @@ impl RewardNet {
     }
 }
 
-fn validate_architecture(
-    obs_dim: usize,
-    hidden: &[usize],
-    gamma: f32,
-    obs_keys: Option<&[String]>,
-) -> Result<()> {
+fn validate_architecture(obs_dim: usize, hidden: &[usize], gamma: f32, obs_keys: Option<&[String]>) -> Result<()> {
     if obs_dim == 0 {
         return Err(config_err!("obs_dim must be positive"));
     }
     if hidden.is_empty() || hidden.contains(&0) {
-        return Err(config_err!(
-            "hidden must be a non-empty list of positive widths, got {hidden:?}"
-        ));
+        return Err(config_err!("hidden must be a non-empty list of positive widths, got {hidden:?}"));
     }
     if !(0.0..=1.0).contains(&gamma) {
         return Err(config_err!("gamma must be in [0, 1], got {gamma}"));
@@ -176,9 +144,7 @@ fn validate_architecture(
 pub fn check_finite<'a>(field: &str, values: impl Iterator<Item = &'a f32>) -> Result<()> {
     for (i, v) in values.enumerate() {
         if !v.is_finite() {
-            return Err(value_err!(
-                "{field} contains a non-finite value ({v}) at flat index {i}"
-            ));
+            return Err(value_err!("{field} contains a non-finite value ({v}) at flat index {i}"));
         }
     }
     Ok(())
@@ -188,9 +154,7 @@ pub fn check_finite<'a>(field: &str, values: impl Iterator<Item = &'a f32>) -> R
 pub fn check_same_len(n: usize, others: &[(&str, usize)]) -> Result<()> {
     for (name, len) in others {
         if *len != n {
-            return Err(shape_err!(
-                "batch size mismatch: obs has {n} rows but {name} has {len}"
-            ));
+            return Err(shape_err!("batch size mismatch: obs has {n} rows but {name} has {len}"));
         }
     }
     Ok(())
@@ -206,12 +170,8 @@ mod tests {
         let net = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
         let obs = array![[0.1f32, 0.2], [0.3, -0.4]];
         let next = array![[1.0f32, 2.0], [-1.0, 0.5]];
-        let f_live = net
-            .shaped(&obs.view(), &next.view(), &array![0.0f32, 0.0].view())
-            .expect("ok");
-        let f_done = net
-            .shaped(&obs.view(), &next.view(), &array![1.0f32, 1.0].view())
-            .expect("ok");
+        let f_live = net.shaped(&obs.view(), &next.view(), &array![0.0f32, 0.0].view()).expect("ok");
+        let f_done = net.shaped(&obs.view(), &next.view(), &array![1.0f32, 1.0].view()).expect("ok");
         let g = net.reward(&obs.view()).expect("ok");
         let h = net.potential(&obs.view()).expect("ok");
         let h_next = net.potential(&next.view()).expect("ok");
@@ -227,9 +187,7 @@ mod tests {
         assert!(net.reward(&array![[1.0f32, 2.0, 3.0]].view()).is_err());
         assert!(net.reward(&array![[f32::NAN, 2.0]].view()).is_err());
         let obs = array![[0.1f32, 0.2]];
-        assert!(net
-            .shaped(&obs.view(), &obs.view(), &array![0.0f32, 1.0].view())
-            .is_err());
+        assert!(net.shaped(&obs.view(), &obs.view(), &array![0.0f32, 1.0].view()).is_err());
         assert!(RewardNet::new(2, &[], 0.9, 0, None).is_err());
         assert!(RewardNet::new(2, &[3], 1.5, 0, None).is_err());
     }

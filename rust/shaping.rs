@@ -28,16 +28,11 @@ impl Demo {
     pub fn new(states: Array2<f32>, boundaries: Vec<i64>, progress: Vec<f32>) -> Result<Self> {
         let n_states = states.nrows();
         if n_states < 2 {
-            return Err(value_err!(
-                "states must hold at least 2 states (T + 1 with T >= 1), got {n_states}"
-            ));
+            return Err(value_err!("states must hold at least 2 states (T + 1 with T >= 1), got {n_states}"));
         }
         check_finite("states", states.iter())?;
         if boundaries.len() < 2 {
-            return Err(shape_err!(
-                "boundaries must hold at least 2 entries (one segment), got {}",
-                boundaries.len()
-            ));
+            return Err(shape_err!("boundaries must hold at least 2 entries (one segment), got {}", boundaries.len()));
         }
         if progress.len() != boundaries.len() {
             return Err(shape_err!(
@@ -70,11 +65,7 @@ impl Demo {
             }
         }
         let boundaries = boundaries.into_iter().map(|b| b as usize).collect();
-        Ok(Demo {
-            states,
-            boundaries,
-            progress,
-        })
+        Ok(Demo { states, boundaries, progress })
     }
 
     pub fn n_segments(&self) -> usize {
@@ -129,30 +120,12 @@ pub fn shaping_loss(
     }
     let kappa = params.progress_scale;
     // Rows fed to g (every step inside the annotated span) and to h (every boundary state).
-    let g_views: Vec<ArrayView2<f32>> = demos
-        .iter()
-        .map(|d| {
-            d.states.slice(ndarray::s![
-                d.boundaries[0]..d.boundaries[d.n_segments()],
-                ..
-            ])
-        })
-        .collect();
-    let h_rows: Vec<Array2<f32>> = demos
-        .iter()
-        .map(|d| d.states.select(Axis(0), &d.boundaries))
-        .collect();
+    let g_views: Vec<ArrayView2<f32>> =
+        demos.iter().map(|d| d.states.slice(ndarray::s![d.boundaries[0]..d.boundaries[d.n_segments()], ..])).collect();
+    let h_rows: Vec<Array2<f32>> = demos.iter().map(|d| d.states.select(Axis(0), &d.boundaries)).collect();
     let h_views: Vec<ArrayView2<f32>> = h_rows.iter().map(|a| a.view()).collect();
-    let g_input = net.normalize(
-        &concatenate(Axis(0), &g_views)
-            .map_err(|e| shape_err!("{e}"))?
-            .view(),
-    );
-    let h_input = net.normalize(
-        &concatenate(Axis(0), &h_views)
-            .map_err(|e| shape_err!("{e}"))?
-            .view(),
-    );
+    let g_input = net.normalize(&concatenate(Axis(0), &g_views).map_err(|e| shape_err!("{e}"))?.view());
+    let h_input = net.normalize(&concatenate(Axis(0), &h_views).map_err(|e| shape_err!("{e}"))?.view());
     let (g, g_cache) = net.params.reward.forward_train(g_input);
     let (h, h_cache) = net.params.potential.forward_train(h_input);
 
@@ -178,11 +151,10 @@ pub fn shaping_loss(
     let mut losses = ShapingLosses::default();
 
     // eq. 5 and eq. 6 (segment pairs of one demo).
-    let (n_segments, n_seg_pairs, n_boundary_pairs) =
-        demos.iter().fold((0usize, 0usize, 0usize), |acc, d| {
-            let k = d.n_segments();
-            (acc.0 + k, acc.1 + k * (k - 1) / 2, acc.2 + (k + 1) * k / 2)
-        });
+    let (n_segments, n_seg_pairs, n_boundary_pairs) = demos.iter().fold((0usize, 0usize, 0usize), |acc, d| {
+        let k = d.n_segments();
+        (acc.0 + k, acc.1 + k * (k - 1) / 2, acc.2 + (k + 1) * k / 2)
+    });
     for (d, demo) in demos.iter().enumerate() {
         let p: Vec<f32> = demo.progress.iter().map(|p| p / 100.0).collect();
         let dp: Vec<f32> = p.windows(2).map(|w| w[1] - w[0]).collect();
@@ -190,8 +162,7 @@ pub fn shaping_loss(
         for k in 0..dp.len() {
             let target = sigmoid(kappa * dp[k]);
             losses.r += bce_with_logits(target, returns[k]) / n_segments as f64;
-            d_seg[seg_offset[d] + k] +=
-                params.w_r * (sigmoid(returns[k]) - target) / n_segments as f32;
+            d_seg[seg_offset[d] + k] += params.w_r * (sigmoid(returns[k]) - target) / n_segments as f32;
         }
         for i in 0..dp.len() {
             for j in i + 1..dp.len() {
@@ -218,18 +189,15 @@ pub fn shaping_loss(
     }
 
     // eq. 8: failed demos must earn less than the worst successful one.
-    let demo_return = |d: usize| -> f32 {
-        seg_returns[seg_offset[d]..seg_offset[d] + demos[d].n_segments()]
-            .iter()
-            .sum()
-    };
+    let demo_return =
+        |d: usize| -> f32 { seg_returns[seg_offset[d]..seg_offset[d] + demos[d].n_segments()].iter().sum() };
     let (successful, failed): (Vec<usize>, Vec<usize>) =
         (0..demos.len()).partition(|&d| demos[d].final_progress() >= params.success_threshold);
     if !successful.is_empty() && !failed.is_empty() {
-        let (worst_success, worst_return) = successful.iter().map(|&d| (d, demo_return(d))).fold(
-            (successful[0], f32::INFINITY),
-            |best, cur| if cur.1 < best.1 { cur } else { best },
-        );
+        let (worst_success, worst_return) = successful
+            .iter()
+            .map(|&d| (d, demo_return(d)))
+            .fold((successful[0], f32::INFINITY), |best, cur| if cur.1 < best.1 { cur } else { best });
         for &f in &failed {
             let hinge = demo_return(f) - worst_return + params.rank_margin;
             if hinge > 0.0 {
@@ -256,17 +224,12 @@ pub fn shaping_loss(
             let mut pos = g_row_offset[d];
             for k in 1..=demo.n_segments() {
                 let len = demo.boundaries[k] - demo.boundaries[k - 1];
-                d_g.slice_mut(ndarray::s![pos..pos + len])
-                    .fill(d_seg[seg_offset[d] + k - 1]);
+                d_g.slice_mut(ndarray::s![pos..pos + len]).fill(d_seg[seg_offset[d] + k - 1]);
                 pos += len;
             }
         }
-        net.params
-            .reward
-            .backward(&g_cache, &d_g.view(), &mut grads.reward);
-        net.params
-            .potential
-            .backward(&h_cache, &d_h.view(), &mut grads.potential);
+        net.params.reward.backward(&g_cache, &d_g.view(), &mut grads.reward);
+        net.params.potential.backward(&h_cache, &d_h.view(), &mut grads.potential);
     }
     check_finite("shaping loss", [losses.total as f32].iter())?;
     Ok(losses)
@@ -293,24 +256,10 @@ mod tests {
 
     fn demos(rng: &mut ChaCha8Rng) -> Vec<Demo> {
         vec![
-            Demo::new(
-                random_states(13, 4, rng),
-                vec![0, 3, 7, 12],
-                vec![0.0, 30.0, 60.0, 95.0],
-            )
-            .expect("valid"),
-            Demo::new(
-                random_states(9, 4, rng),
-                vec![0, 4, 8],
-                vec![5.0, 40.0, 35.0],
-            )
-            .expect("valid"),
-            Demo::new(
-                random_states(11, 4, rng),
-                vec![1, 2, 6, 9, 10],
-                vec![0.0, 10.0, 50.0, 70.0, 100.0],
-            )
-            .expect("valid"),
+            Demo::new(random_states(13, 4, rng), vec![0, 3, 7, 12], vec![0.0, 30.0, 60.0, 95.0]).expect("valid"),
+            Demo::new(random_states(9, 4, rng), vec![0, 4, 8], vec![5.0, 40.0, 35.0]).expect("valid"),
+            Demo::new(random_states(11, 4, rng), vec![1, 2, 6, 9, 10], vec![0.0, 10.0, 50.0, 70.0, 100.0])
+                .expect("valid"),
             Demo::new(random_states(6, 4, rng), vec![0, 5], vec![0.0, 20.0]).expect("valid"),
         ]
     }
@@ -344,17 +293,9 @@ mod tests {
         let mut p = params([1.0; 4]);
         p.rank_margin = 100.0;
         let only_success: Vec<&Demo> = vec![&demos[0], &demos[2]];
-        assert_eq!(
-            shaping_loss(&net, &only_success, &p, None)
-                .expect("ok")
-                .rank,
-            0.0
-        );
+        assert_eq!(shaping_loss(&net, &only_success, &p, None).expect("ok").rank, 0.0);
         let only_failed: Vec<&Demo> = vec![&demos[1], &demos[3]];
-        assert_eq!(
-            shaping_loss(&net, &only_failed, &p, None).expect("ok").rank,
-            0.0
-        );
+        assert_eq!(shaping_loss(&net, &only_failed, &p, None).expect("ok").rank, 0.0);
         // With a margin far above any return gap the hinge is active.
         let mixed: Vec<&Demo> = demos.iter().collect();
         assert!(shaping_loss(&net, &mixed, &p, None).expect("ok").rank > 0.0);
@@ -383,39 +324,15 @@ mod tests {
     fn invalid_demos_are_rejected() {
         let s = Array2::<f32>::zeros((6, 2));
         assert!(Demo::new(s.clone(), vec![0, 3, 5], vec![0.0, 50.0, 100.0]).is_ok());
-        assert!(
-            Demo::new(s.clone(), vec![0, 3, 6], vec![0.0, 50.0, 100.0]).is_err(),
-            "beyond the last state"
-        );
-        assert!(
-            Demo::new(s.clone(), vec![0, 3, 3], vec![0.0, 50.0, 100.0]).is_err(),
-            "not increasing"
-        );
-        assert!(
-            Demo::new(s.clone(), vec![-1, 3], vec![0.0, 50.0]).is_err(),
-            "negative"
-        );
-        assert!(
-            Demo::new(s.clone(), vec![0, 3], vec![0.0, 101.0]).is_err(),
-            "progress > 100"
-        );
-        assert!(
-            Demo::new(s.clone(), vec![0, 3], vec![f32::NAN, 1.0]).is_err(),
-            "NaN progress"
-        );
-        assert!(
-            Demo::new(s.clone(), vec![0, 3], vec![0.0]).is_err(),
-            "length mismatch"
-        );
-        assert!(
-            Demo::new(s.clone(), vec![0], vec![0.0]).is_err(),
-            "no segment"
-        );
+        assert!(Demo::new(s.clone(), vec![0, 3, 6], vec![0.0, 50.0, 100.0]).is_err(), "beyond the last state");
+        assert!(Demo::new(s.clone(), vec![0, 3, 3], vec![0.0, 50.0, 100.0]).is_err(), "not increasing");
+        assert!(Demo::new(s.clone(), vec![-1, 3], vec![0.0, 50.0]).is_err(), "negative");
+        assert!(Demo::new(s.clone(), vec![0, 3], vec![0.0, 101.0]).is_err(), "progress > 100");
+        assert!(Demo::new(s.clone(), vec![0, 3], vec![f32::NAN, 1.0]).is_err(), "NaN progress");
+        assert!(Demo::new(s.clone(), vec![0, 3], vec![0.0]).is_err(), "length mismatch");
+        assert!(Demo::new(s.clone(), vec![0], vec![0.0]).is_err(), "no segment");
         let mut bad = s.clone();
         bad[[2, 1]] = f32::INFINITY;
-        assert!(
-            Demo::new(bad, vec![0, 3], vec![0.0, 1.0]).is_err(),
-            "non-finite state"
-        );
+        assert!(Demo::new(bad, vec![0, 3], vec![0.0, 1.0]).is_err(), "non-finite state");
     }
 }

@@ -12,21 +12,9 @@ pub fn random_states(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> Array2<f
 }
 
 pub fn random_batch(n: usize, dim: usize, rng: &mut ChaCha8Rng) -> Batch {
-    let terminated = Array1::from_shape_simple_fn(n, || {
-        if rng.random_range(0.0f32..1.0) < 0.3 {
-            1.0
-        } else {
-            0.0
-        }
-    });
+    let terminated = Array1::from_shape_simple_fn(n, || if rng.random_range(0.0f32..1.0) < 0.3 { 1.0 } else { 0.0 });
     let log_pi = Array1::from_shape_simple_fn(n, || rng.random_range(-3.0f32..1.0));
-    Batch::new(
-        random_states(n, dim, rng),
-        random_states(n, dim, rng),
-        terminated,
-        log_pi,
-    )
-    .expect("valid batch")
+    Batch::new(random_states(n, dim, rng), random_states(n, dim, rng), terminated, log_pi).expect("valid batch")
 }
 
 /// Compares the analytic gradient of `loss` with central differences on every parameter.
@@ -38,14 +26,8 @@ pub fn assert_gradients_match_finite_differences(
     let mut grads = net.params.zeros_like();
     loss(net, Some(&mut grads));
     let analytic: Vec<Vec<f32>> = grads.slices().into_iter().map(<[f32]>::to_vec).collect();
-    let scale = analytic
-        .iter()
-        .flatten()
-        .fold(0.0f32, |m, g| m.max(g.abs())) as f64;
-    assert!(
-        scale > 0.0,
-        "the gradient is identically zero: the check would be vacuous"
-    );
+    let scale = analytic.iter().flatten().fold(0.0f32, |m, g| m.max(g.abs())) as f64;
+    assert!(scale > 0.0, "the gradient is identically zero: the check would be vacuous");
     // Small enough that few ReLU kinks fall inside ±h, large enough for f32 rounding.
     let h = 3e-4f32;
     for (t, tensor) in analytic.iter().enumerate() {

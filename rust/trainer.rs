@@ -62,18 +62,13 @@ const CONFIG_FIELDS: [&str; 21] = [
 impl TrainerConfig {
     /// Parses the JSON written by `TrainerConfig.to_json()`; every field is required, none unknown.
     pub fn from_json(text: &str) -> Result<Self> {
-        let value: Value = serde_json::from_str(text)
-            .map_err(|e| config_err!("trainer config is not valid JSON: {e}"))?;
-        let map = value
-            .as_object()
-            .ok_or_else(|| config_err!("trainer config must be a JSON object"))?;
+        let value: Value =
+            serde_json::from_str(text).map_err(|e| config_err!("trainer config is not valid JSON: {e}"))?;
+        let map = value.as_object().ok_or_else(|| config_err!("trainer config must be a JSON object"))?;
         if let Some(unknown) = map.keys().find(|k| !CONFIG_FIELDS.contains(&k.as_str())) {
             return Err(config_err!("unknown trainer config field '{unknown}'"));
         }
-        let field = |name: &str| {
-            map.get(name)
-                .ok_or_else(|| config_err!("trainer config lacks field '{name}'"))
-        };
+        let field = |name: &str| map.get(name).ok_or_else(|| config_err!("trainer config lacks field '{name}'"));
         let float = |name: &str| -> Result<f32> {
             field(name)?
                 .as_f64()
@@ -81,20 +76,15 @@ impl TrainerConfig {
                 .ok_or_else(|| config_err!("trainer config field '{name}' must be a number"))
         };
         let count = |name: &str| -> Result<usize> {
-            field(name)?.as_u64().map(|v| v as usize).ok_or_else(|| {
-                config_err!("trainer config field '{name}' must be a non-negative integer")
-            })
+            field(name)?
+                .as_u64()
+                .map(|v| v as usize)
+                .ok_or_else(|| config_err!("trainer config field '{name}' must be a non-negative integer"))
         };
         let hidden = field("hidden")?
             .as_array()
-            .and_then(|a| {
-                a.iter()
-                    .map(|v| v.as_u64().map(|v| v as usize))
-                    .collect::<Option<Vec<_>>>()
-            })
-            .ok_or_else(|| {
-                config_err!("trainer config field 'hidden' must be a list of positive integers")
-            })?;
+            .and_then(|a| a.iter().map(|v| v.as_u64().map(|v| v as usize)).collect::<Option<Vec<_>>>())
+            .ok_or_else(|| config_err!("trainer config field 'hidden' must be a list of positive integers"))?;
         let betas = field("adam_betas")?
             .as_array()
             .filter(|a| a.len() == 2)
@@ -103,12 +93,12 @@ impl TrainerConfig {
         let config = TrainerConfig {
             hidden,
             gamma: float("gamma")?,
-            seed: field("seed")?.as_u64().ok_or_else(|| {
-                config_err!("trainer config field 'seed' must be a non-negative integer")
-            })?,
-            normalize_obs: field("normalize_obs")?.as_bool().ok_or_else(|| {
-                config_err!("trainer config field 'normalize_obs' must be a boolean")
-            })?,
+            seed: field("seed")?
+                .as_u64()
+                .ok_or_else(|| config_err!("trainer config field 'seed' must be a non-negative integer"))?,
+            normalize_obs: field("normalize_obs")?
+                .as_bool()
+                .ok_or_else(|| config_err!("trainer config field 'normalize_obs' must be a boolean"))?,
             disc_lr: float("disc_lr")?,
             shape_lr: float("shape_lr")?,
             adam_betas: betas,
@@ -153,6 +143,7 @@ impl TrainerConfig {
             ("disc_lr", self.disc_lr),
             ("shape_lr", self.shape_lr),
             ("adam_eps", self.adam_eps),
+            ("progress_scale", self.shaping.progress_scale),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -161,9 +152,7 @@ impl TrainerConfig {
         }
         let (b1, b2) = self.adam_betas;
         if !((0.0..1.0).contains(&b1) && (0.0..1.0).contains(&b2)) {
-            return Err(config_err!(
-                "adam_betas must lie in [0, 1), got ({b1}, {b2})"
-            ));
+            return Err(config_err!("adam_betas must lie in [0, 1), got ({b1}, {b2})"));
         }
         let s = &self.shaping;
         let non_negative = [
@@ -172,7 +161,6 @@ impl TrainerConfig {
             ("w_rr", s.w_rr),
             ("w_phi", s.w_phi),
             ("w_rank", s.w_rank),
-            ("progress_scale", s.progress_scale),
             ("rank_margin", s.rank_margin),
         ];
         for (name, v) in non_negative {
@@ -181,16 +169,10 @@ impl TrainerConfig {
             }
         }
         if !(0.0..1.0).contains(&self.label_smoothing) {
-            return Err(config_err!(
-                "label_smoothing must lie in [0, 1), got {}",
-                self.label_smoothing
-            ));
+            return Err(config_err!("label_smoothing must lie in [0, 1), got {}", self.label_smoothing));
         }
         if !(0.0..=100.0).contains(&s.success_threshold) {
-            return Err(config_err!(
-                "success_threshold must lie in [0, 100], got {}",
-                s.success_threshold
-            ));
+            return Err(config_err!("success_threshold must lie in [0, 100], got {}", s.success_threshold));
         }
         if self.demos_per_step == 0 {
             return Err(config_err!("demos_per_step must be at least 1"));
@@ -222,20 +204,11 @@ impl Optimizer {
             weight_decay: config.weight_decay,
             step: 0,
         };
-        Optimizer {
-            adam,
-            m: like.zeros_like(),
-            v: like.zeros_like(),
-        }
+        Optimizer { adam, m: like.zeros_like(), v: like.zeros_like() }
     }
 
     fn step(&mut self, params: &mut NetParams, grads: &NetParams) {
-        self.adam.update(
-            params.slices_mut(),
-            grads.slices(),
-            self.m.slices_mut(),
-            self.v.slices_mut(),
-        );
+        self.adam.update(params.slices_mut(), grads.slices(), self.m.slices_mut(), self.v.slices_mut());
     }
 }
 
@@ -254,11 +227,7 @@ pub struct Trainer {
 }
 
 impl Trainer {
-    pub fn new(
-        obs_dim: usize,
-        config: TrainerConfig,
-        obs_keys: Option<Vec<String>>,
-    ) -> Result<Self> {
+    pub fn new(obs_dim: usize, config: TrainerConfig, obs_keys: Option<Vec<String>>) -> Result<Self> {
         config.validate()?;
         let net = RewardNet::new(obs_dim, &config.hidden, config.gamma, config.seed, obs_keys)?;
         let disc_opt = Optimizer::new(config.disc_lr, &config, &net.params);
@@ -266,15 +235,7 @@ impl Trainer {
         // A stream distinct from the weight initialisation's.
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         rng.set_stream(1);
-        Ok(Trainer {
-            config,
-            net,
-            disc_opt,
-            shape_opt,
-            rng,
-            demos: Vec::new(),
-            n_rounds: 0,
-        })
+        Ok(Trainer { config, net, disc_opt, shape_opt, rng, demos: Vec::new(), n_rounds: 0 })
     }
 
     pub fn add_demos(&mut self, demos: Vec<Demo>) -> Result<()> {
@@ -303,20 +264,10 @@ impl Trainer {
     }
 
     /// Loss and gradient of the discriminator on exactly this batch; nothing changes.
-    pub fn discriminator_gradients(
-        &self,
-        expert: &Batch,
-        policy: &Batch,
-    ) -> Result<(DiscMetrics, NetParams)> {
+    pub fn discriminator_gradients(&self, expert: &Batch, policy: &Batch) -> Result<(DiscMetrics, NetParams)> {
         self.check_batches(expert, policy)?;
         let mut grads = self.net.params.zeros_like();
-        let metrics = discriminator_loss(
-            &self.net,
-            expert,
-            policy,
-            self.config.label_smoothing,
-            Some(&mut grads),
-        )?;
+        let metrics = discriminator_loss(&self.net, expert, policy, self.config.label_smoothing, Some(&mut grads))?;
         Ok((metrics, grads))
     }
 
@@ -324,13 +275,7 @@ impl Trainer {
     pub fn discriminator_step(&mut self, expert: &Batch, policy: &Batch) -> Result<DiscMetrics> {
         self.check_batches(expert, policy)?;
         if self.config.normalize_obs {
-            let all = concatenate![
-                Axis(0),
-                expert.obs,
-                expert.next_obs,
-                policy.obs,
-                policy.next_obs
-            ];
+            let all = concatenate![Axis(0), expert.obs, expert.next_obs, policy.obs, policy.next_obs];
             self.net.norm.update(&all.view());
         }
         let (metrics, grads) = self.discriminator_gradients(expert, policy)?;
@@ -340,18 +285,13 @@ impl Trainer {
 
     fn demos_at(&self, indices: &[usize]) -> Result<Vec<&Demo>> {
         if self.demos.is_empty() {
-            return Err(value_err!(
-                "no annotated demos: call add_annotated_demos first"
-            ));
+            return Err(value_err!("no annotated demos: call add_annotated_demos first"));
         }
         indices
             .iter()
             .map(|&i| {
                 self.demos.get(i).ok_or_else(|| {
-                    value_err!(
-                        "demo index {i} out of range (the trainer holds {} annotated demos)",
-                        self.demos.len()
-                    )
+                    value_err!("demo index {i} out of range (the trainer holds {} annotated demos)", self.demos.len())
                 })
             })
             .collect()
@@ -372,9 +312,7 @@ impl Trainer {
             Some(i) => i,
             None => {
                 if self.demos.is_empty() {
-                    return Err(value_err!(
-                        "no annotated demos: call add_annotated_demos first"
-                    ));
+                    return Err(value_err!("no annotated demos: call add_annotated_demos first"));
                 }
                 let n = self.config.demos_per_step.min(self.demos.len());
                 sampled = index::sample(&mut self.rng, self.demos.len(), n).into_vec();
@@ -401,9 +339,7 @@ impl Trainer {
         self.check_batches(expert, policy)?;
         let shaping = self.config.shaping_enabled() && self.config.n_shape > 0;
         if shaping && self.demos.is_empty() {
-            return Err(value_err!(
-                "shaping weights are non-zero but no annotated demos were added"
-            ));
+            return Err(value_err!("shaping weights are non-zero but no annotated demos were added"));
         }
         let mut metrics = Metrics::new();
         let n_disc = self.config.n_disc;
@@ -476,11 +412,7 @@ pub mod tests {
         let mut t = Trainer::new(3, test_config(), None).expect("valid");
         let demos = (0..4)
             .map(|i| {
-                let p = if i % 2 == 0 {
-                    vec![0.0, 50.0, 100.0]
-                } else {
-                    vec![0.0, 30.0, 40.0]
-                };
+                let p = if i % 2 == 0 { vec![0.0, 50.0, 100.0] } else { vec![0.0, 30.0, 40.0] };
                 Demo::new(random_states(11, 3, &mut rng), vec![0, 5, 10], p).expect("valid")
             })
             .collect();

@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 import pytest
+
 from phirl_gym import (
     AnnotatedDemo,
     ConfigError,
@@ -229,6 +230,7 @@ def test_non_numeric_input_is_not_a_panic(net):
         ("boundaries", np.array([-1, 4, 8, 12]), InvalidValueError, "boundaries"),
         ("boundaries", np.array([0, 4, 4, 12]), InvalidValueError, "boundaries"),  # not strictly increasing
         ("boundaries", np.array([0, 8, 4, 12]), InvalidValueError, "boundaries"),
+        ("boundaries", np.array([0.0, 4.5, 8.0, 12.0]), InvalidValueError, "boundaries"),  # not integers
         ("progress", np.array([0.0, 30.0, 60.0, 100.5]), InvalidValueError, "progress"),
         ("progress", np.array([-0.1, 30.0, 60.0, 95.0]), InvalidValueError, "progress"),
         ("progress", np.array([0.0, np.nan, 60.0, 95.0]), InvalidValueError, "progress"),
@@ -466,6 +468,8 @@ def test_bad_trainer_config(overrides, word):
     ("kwargs", "word"),
     [
         ({"obs_dim": 0}, "obs_dim"),
+        ({"obs_dim": -3}, "obs_dim"),  # not an OverflowError from the int conversion
+        ({"obs_dim": DIM, "hidden": (8, -4)}, "hidden"),
         ({"obs_dim": DIM, "hidden": ()}, "hidden"),
         ({"obs_dim": DIM, "hidden": (4, 0)}, "hidden"),
         ({"obs_dim": DIM, "gamma": -0.1}, "gamma"),

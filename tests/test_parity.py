@@ -1,9 +1,25 @@
 """Rust core vs the independent torch reference (phirl_gym.reference) on random float32 data.
 
-Tolerance: an element passes when ``|rust - torch| <= RTOL * |torch| + ATOL_REL * max|torch|`` over the
-compared tensor (so values near zero are judged against the scale of their tensor, where float32 rounding
-of the sums that produced them lives). Both sides compute in float32 and sum in different orders, so
-neither is exact; the measured deviations are far below these bounds (see the report in the PR).
+Tolerances. An element passes when ``|rust - torch| <= rtol * |torch| + atol_rel * scale``, where ``scale``
+is the largest magnitude in the compared tensor (for gradients: in the layer, weight and bias together),
+because float32 rounding of a sum is relative to its terms, not to its (possibly cancelled) result. Both
+sides compute in float32 and sum in different orders, so neither is exact: against a float64 run of the
+reference, Rust and torch float32 deviate by the same amount (measured on these cases: outputs and losses
+<= 5e-7, gradients <= 5e-6 in the normalised metric above with atol_rel = rtol / 10).
+
+* outputs and losses: rtol 1e-5, atol_rel 1e-6;
+* gradients: rtol 3e-5, atol_rel 3e-6 (measured worst: 0.34 of this bound, i.e. right at rtol 1e-5;
+  the shaping gradients sum over many segment and boundary pairs);
+* Adam moments: as gradients (``v ~ g^2``: twice the rtol);
+* parameters after Adam steps: rtol 1e-5, atol_rel 1e-6, plus the gradient tolerance propagated through
+  the update: ``lr * m / (sqrt(v) + eps)`` changes by about ``lr * dg / (sqrt(v) + eps)`` for a gradient
+  difference ``dg``, so an element whose ``sqrt(v)`` is tiny (e.g. a gradient cancelled by its weight
+  decay) may differ by a visible share of ``lr`` (measured: 1.7e-6 with lr 1e-3 where ``g + wd * p`` was
+  1.5e-8). The bound uses ``dg = 1e-5 * the layer's gradient scale`` and never exceeds ``lr`` per step.
+
+A mutation check of the reference (wrong label smoothing, unbalanced mean, swapped pair signs, max instead
+of min in the hinge, no weight decay, unbiased variance, a 1e-4 relative change of one loss, ...) makes
+these tests fail, so the tolerances are tight enough to mean something.
 """
 
 from __future__ import annotations
@@ -14,12 +30,13 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 import torch
-from phirl_gym import AnnotatedDemo, ModelFileError, RewardNet, Trainer, TrainerConfig, Transitions
-from phirl_gym.reference import TorchDemo, TorchRewardNet, TorchTrainer, TorchTransitions
 from torch import nn
 
-RTOL = 1e-5
-ATOL_REL = 1e-6
+from phirl_gym import AnnotatedDemo, ModelFileError, RewardNet, Trainer, TrainerConfig, Transitions
+from phirl_gym.reference import TorchDemo, TorchRewardNet, TorchTrainer, TorchTransitions
+
+RTOL, ATOL_REL = 1e-5, 1e-6
+GRAD_RTOL, GRAD_ATOL_REL = 3e-5, 3e-6
 
 # (obs_dim, hidden): the Lift width and a small odd one, narrow, single-layer and default-size nets.
 NETS = [(19, (32, 16)), (7, (256, 256)), (19, (256, 256)), (7, (13,))]
@@ -41,6 +58,28 @@ def assert_close(actual, expected, what: str, rtol: float = RTOL, atol_rel: floa
             f"{what}: max abs dev {err.max():.3e}, max rel dev {rel:.3e}, "
             f"worst element {np.unravel_index(worst, e.shape) if e.ndim else ()}: "
             f"rust {a.flat[worst]!r} torch {e.flat[worst]!r} (scale {scale:.3e})"
+        )
+
+
+def layer_of(name: str) -> str:
+    return name.rsplit(".", 1)[0]  # "reward.2.weight" -> "reward.2"
+
+
+def assert_layers_close(
+    actual, expected, what: str, rtol: float = GRAD_RTOL, atol_rel: float = GRAD_ATOL_REL, skip=()
+) -> None:
+    """Dicts of per-parameter tensors (gradients, moments), the noise floor set by the scale of the layer."""
+    assert set(actual) == set(expected), f"{what}: names differ"
+    for name in sorted(expected):
+        assert actual[name].dtype == np.float32, name
+        if name in skip:
+            continue
+        layer = layer_of(name)
+        scale = max(float(np.max(np.abs(v))) for k, v in expected.items() if layer_of(k) == layer)
+        assert scale > 0.0, f"{name}: an all-zero layer tests nothing"
+        own = max(float(np.max(np.abs(expected[name]))), 1e-30)
+        assert_close(
+            actual[name], expected[name], f"{what} / {name}", rtol=rtol, atol_rel=atol_rel * scale / own
         )
 
 
@@ -133,13 +172,51 @@ def net_state(trainer: Trainer) -> dict[str, np.ndarray]:
     return {k: v for k, v in trainer.state_dict().items() if not k.startswith(("disc_adam.", "shape_adam."))}
 
 
-def assert_same_state(rust: Trainer, ref: TorchTrainer, what: str) -> None:
-    rust_state = net_state(rust)
+def assert_same_state(rust: Trainer, ref: TorchTrainer, what: str, stepped: str | None = None) -> None:
+    """Net tensors and normaliser; with ``stepped`` ("disc_adam" / "shape_adam") also that optimiser's
+    moments, and the parameters under the Adam conditioning rule of the module docstring."""
+    rust_state = rust.state_dict()
     ref_state = ref.state_numpy()
-    assert set(rust_state) == set(ref_state), f"{what}: tensor names differ"
-    for name in sorted(rust_state):
-        rtol = 1e-6 if name.startswith("obs_") else RTOL
-        assert_close(rust_state[name], ref_state[name], f"{what}: {name}", rtol=rtol, atol_rel=ATOL_REL)
+    assert set(net_state(rust)) == set(ref_state), f"{what}: tensor names differ"
+    for name in ("obs_mean", "obs_var"):
+        assert_close(rust_state[name], ref_state[name], f"{what}: {name}", rtol=1e-6, atol_rel=0.0)
+    assert float(np.ravel(rust_state["obs_count"])[0]) == float(ref_state["obs_count"][0])
+    cfg = ref.config
+    if stepped is None:
+        for name in dict(ref.net.named_parameters()):
+            np.testing.assert_array_equal(rust_state[name], ref_state[name], err_msg=f"{what}: {name}")
+        return
+    moments = ref.optimizer_state_numpy()
+    for kind, rtol in (("m", GRAD_RTOL), ("v", 2 * GRAD_RTOL)):  # v ~ g^2: twice the relative error
+        keys = [k for k in moments if k.startswith(f"{stepped}.{kind}.")]
+        assert_layers_close(
+            {k: rust_state[k] for k in keys},
+            {k: moments[k] for k in keys},
+            what,
+            rtol=rtol,
+            atol_rel=rtol / 10,
+        )
+    # Adam's update lr * m / (sqrt(v) + eps) is as sensitive to a gradient difference dg as
+    # lr * dg / (sqrt(v) + eps): propagate the gradient tolerance (1e-5 of the layer's gradient scale).
+    steps = ref.adam_steps()[stepped]
+    lr = cfg.disc_lr if stepped == "disc_adam" else cfg.shape_lr
+    params = list(dict(ref.net.named_parameters()))
+    root_v = {
+        name: np.sqrt(moments[f"{stepped}.v.{name}"].astype(np.float64) / (1.0 - cfg.adam_betas[1] ** steps))
+        for name in params
+    }
+    for name in params:
+        grad_scale = max(float(np.max(r)) for k, r in root_v.items() if layer_of(k) == layer_of(name))
+        propagated = np.minimum(
+            2.0 * lr * steps * 1e-5 * grad_scale / (root_v[name] + cfg.adam_eps), lr * steps
+        )
+        a, e = rust_state[name].astype(np.float64), ref_state[name].astype(np.float64)
+        err = np.abs(a - e)
+        bound = RTOL * np.abs(e) + ATOL_REL * np.max(np.abs(e)) + propagated
+        assert np.all(err <= bound), (
+            f"{what}: {name}: max dev {err.max():.3e} ({np.sum(err > bound)} elements over the bound; "
+            f"worst {np.max(err / bound):.2f}x of it)"
+        )
 
 
 # ------------------------------------------------------------------------------------------ the net
@@ -185,11 +262,7 @@ def test_discriminator_loss_and_gradients(dim, hidden, label_smoothing):
     assert metrics["disc_acc_policy"] == pytest.approx(ref_metrics["disc_acc_policy"], abs=1e-12)
     assert 0.0 < ref_metrics["disc_acc_expert"] < 1.0 or 0.0 < ref_metrics["disc_acc_policy"] < 1.0
 
-    assert set(grads) == set(ref_grads)
-    for name in sorted(ref_grads):
-        assert grads[name].dtype == np.float32
-        assert np.any(ref_grads[name] != 0.0), f"{name}: a zero gradient tests nothing"
-        assert_close(grads[name], ref_grads[name], f"d disc_loss / d {name}")
+    assert_layers_close(grads, ref_grads, "d disc_loss")
     # Nothing was updated.
     assert_same_state(rust, ref, "after discriminator_gradients")
 
@@ -208,7 +281,7 @@ def test_discriminator_steps(dim, hidden, normalize_obs):
         assert set(metrics) == set(ref_metrics)
         for key in ref_metrics:
             assert_close(metrics[key], ref_metrics[key], f"step {step}: {key}")
-        assert_same_state(rust, ref, f"after discriminator step {step}")
+        assert_same_state(rust, ref, f"after discriminator step {step}", stepped="disc_adam")
     count = rust.state_dict()["obs_count"]
     assert float(np.ravel(count)[0]) == (2 * (40 + 31) + 2 * 128 if normalize_obs else 0.0)
     if not normalize_obs:
@@ -241,10 +314,9 @@ def test_shaping_losses_and_gradients(dim, hidden, case):
     ref_metrics, ref_grads = ref.shaping_gradients([demos_t[i] for i in indices])
 
     chosen = [spec[i] for i in indices]
-    rank_active = any(s[2] for s in chosen) and not all(s[2] for s in chosen)
-    if rank_active:
+    if case == "mixed":
         assert ref_metrics["loss_rank"] > 0.0, "pick data where the hinge is active"
-    else:
+    if all(s[2] for s in chosen) or not any(s[2] for s in chosen):
         assert metrics["loss_rank"] == 0.0
     if all(s[1] == 1 for s in chosen):
         assert metrics["loss_rr"] == 0.0  # no segment pairs at all
@@ -258,10 +330,13 @@ def test_shaping_losses_and_gradients(dim, hidden, case):
         f"loss_rank: rust {metrics['loss_rank']!r} torch {ref_metrics['loss_rank']!r}"
     )
 
-    assert set(grads) == set(ref_grads)
-    for name in sorted(ref_grads):
-        assert np.any(ref_grads[name] != 0.0), f"{name}: a zero gradient tests nothing"
-        assert_close(grads[name], ref_grads[name], f"d loss_shape / d {name}")
+    # h enters the shaping losses only through differences h_j - h_i: its output bias has no gradient.
+    out_bias = f"potential.{2 * len(hidden)}.bias"
+    potential_scale = max(
+        float(np.max(np.abs(v))) for k, v in ref_grads.items() if k.startswith("potential.")
+    )
+    assert abs(float(grads[out_bias][0])) <= 1e-5 * potential_scale, f"{out_bias}: {grads[out_bias]}"
+    assert_layers_close(grads, ref_grads, "d loss_shape", skip=[out_bias])
     assert_same_state(rust, ref, "after shaping_gradients")
 
 
@@ -278,7 +353,7 @@ def test_shaping_steps(dim, hidden):
         assert set(metrics) == set(ref_metrics)
         for key in ref_metrics:
             assert_close(metrics[key], ref_metrics[key], f"step {step}: {key}", atol_rel=1e-5)
-        assert_same_state(rust, ref, f"after shaping step {step}")
+        assert_same_state(rust, ref, f"after shaping step {step}", stepped="shape_adam")
     np.testing.assert_array_equal(rust.state_dict()["obs_mean"], mean_before)
 
 
@@ -306,11 +381,12 @@ def test_each_weight_alone(only):
 
     # Only the potential MLP enters loss_phi; only the reward MLP enters the other three.
     untouched = "reward." if only == "w_phi" else "potential."
-    for name in sorted(ref_grads):
-        if name.startswith(untouched):
-            np.testing.assert_array_equal(grads[name], 0.0, err_msg=name)
-        else:
-            assert_close(grads[name], ref_grads[name], f"d loss_shape / d {name}")
+    zero = [name for name in ref_grads if name.startswith(untouched)]
+    for name in zero:
+        np.testing.assert_array_equal(grads[name], 0.0, err_msg=name)
+    if only == "w_phi":
+        zero.append("potential.4.bias")  # h enters only through differences (see above)
+    assert_layers_close(grads, ref_grads, "d loss_shape", skip=zero)
 
 
 def test_shaping_step_with_only_rank_keeps_potential_moving_by_weight_decay_only():
@@ -325,7 +401,7 @@ def test_shaping_step_with_only_rank_keeps_potential_moving_by_weight_decay_only
     ref.shaping_step(demos_t)
     after = net_state(rust)
     assert not np.array_equal(after["potential.0.weight"], before["potential.0.weight"])
-    assert_same_state(rust, ref, "after a rank-only shaping step")
+    assert_same_state(rust, ref, "after a rank-only shaping step", stepped="shape_adam")
 
 
 # ------------------------------------------------------------------------------------------ files
@@ -342,7 +418,7 @@ def test_rust_file_loads_in_torch(tmp_path):
     assert set(got) == set(expected)
     for name in expected:
         np.testing.assert_array_equal(got[name], expected[name], err_msg=name)
-    assert torch_net.hidden == net.hidden and torch_net.obs_dim == net.obs_dim
+    assert torch_net.hidden == tuple(net.hidden) and torch_net.obs_dim == net.obs_dim
     assert torch_net.gamma == pytest.approx(net.gamma)
     obs = random_obs(rng, 50, 19)
     with torch.no_grad():
@@ -367,7 +443,7 @@ def test_torch_file_loads_in_rust(tmp_path):
     path = tmp_path / "torch.safetensors"
     torch_net.save(path)
     net = RewardNet.load(path)
-    assert net.obs_dim == 7 and net.hidden == (256, 256) and net.obs_keys == ["a", "b"]
+    assert net.obs_dim == 7 and tuple(net.hidden) == (256, 256) and net.obs_keys == ["a", "b"]
     assert net.gamma == pytest.approx(0.95)
     for name, tensor in torch_net.tensors().items():
         np.testing.assert_array_equal(net.state_dict()[name], tensor.numpy(), err_msg=name)

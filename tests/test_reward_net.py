@@ -8,6 +8,7 @@ import pickle
 
 import numpy as np
 import pytest
+
 from phirl_gym import AnnotatedDemo, RewardNet, Trainer, TrainerConfig, Transitions
 
 DIM = 6
@@ -143,7 +144,17 @@ def test_save_load_roundtrip(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["net.safetensors", "net2.safetensors"]
     again = RewardNet.from_bytes(net.to_bytes())
     np.testing.assert_array_equal(again.reward(x), net.reward(x))
-    assert (tmp_path / "net.safetensors").read_bytes() == net.to_bytes()
+    state_equal(again.state_dict(), net.state_dict())
+
+
+def test_saved_bytes_are_deterministic(tmp_path):
+    """The same net gives the same file (content hashes, caches and diffs of checkpoints rely on it)."""
+    net = RewardNet(DIM, HIDDEN, seed=1, obs_keys=["a"])
+    first = net.to_bytes()
+    assert all(net.to_bytes() == first for _ in range(5))
+    net.save(tmp_path / "net.safetensors")
+    assert (tmp_path / "net.safetensors").read_bytes() == first
+    assert RewardNet.from_bytes(first).to_bytes() == first
 
 
 def test_save_overwrites(tmp_path):
@@ -172,8 +183,10 @@ def test_pickle_roundtrip():
         assert isinstance(back, RewardNet)
         state_equal(back.state_dict(), net.state_dict())
         np.testing.assert_array_equal(back.reward(x), net.reward(x))
-    # By value: the pickle is the model bytes, not a reference to this process's object.
-    assert net.to_bytes() in pickle.dumps(net)
+    # By value: the pickle holds the weights themselves, not a reference to this process's object.
+    payload = pickle.dumps(net)
+    assert net.state_dict()["potential.0.weight"].tobytes() in payload
+    assert b"phirl_gym.reward_net" in payload
 
 
 def _reward_in_child(net: RewardNet, x: np.ndarray) -> np.ndarray:
