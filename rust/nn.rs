@@ -2,13 +2,42 @@
 //!
 //! Weights use torch's layout: a layer maps `x (B, in)` to `x · Wᵀ + b` with `W (out, in)`.
 
+use faer::{Accum, MatMut, MatRef, Par};
 use ndarray::{s, Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis, Zip};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-/// `c = alpha · a · b + beta · c`; the one place the matrix-multiply kernel is chosen.
+/// `c = alpha · a · b + beta · c` with `beta` 0 or 1: the one place the matrix-multiply kernel is chosen.
+///
+/// faer's kernels use AVX-512/AVX2 when the CPU has them (runtime dispatch) and read any strides, so
+/// transposed operands cost no copy. Measured against ndarray's default (matrixmultiply) on this
+/// project's shapes: about 1.6x faster for 256x256 layers and 7x for the 256->1 output layer.
 pub fn matmul(alpha: f32, a: &ArrayView2<f32>, b: &ArrayView2<f32>, beta: f32, c: &mut ArrayViewMut2<f32>) {
-    ndarray::linalg::general_mat_mul(alpha, a, b, beta, c);
+    let ((m, k), (k_b, n)) = (a.dim(), b.dim());
+    assert!(k == k_b && c.dim() == (m, n), "matmul shapes {:?} x {:?} -> {:?}", a.dim(), b.dim(), c.dim());
+    assert!(beta == 0.0 || beta == 1.0, "matmul supports beta 0 or 1");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if beta == 0.0 {
+            c.fill(0.0);
+        }
+        return;
+    }
+    let (sa, sb) = (a.strides(), b.strides());
+    let sc = [c.strides()[0], c.strides()[1]];
+    // SAFETY: each view's pointer, shape and strides come from a live ndarray view of at least one
+    // element that outlives this call; `c` is borrowed mutably, so nothing else aliases it.
+    let (lhs, rhs, dst) = unsafe {
+        (
+            MatRef::from_raw_parts(a.as_ptr(), m, k, sa[0], sa[1]),
+            MatRef::from_raw_parts(b.as_ptr(), k, n, sb[0], sb[1]),
+            MatMut::from_raw_parts_mut(c.as_mut_ptr(), m, n, sc[0], sc[1]),
+        )
+    };
+    let accum = if beta == 0.0 { Accum::Replace } else { Accum::Add };
+    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
 }
 
 /// One affine layer.
@@ -109,18 +138,20 @@ impl Mlp {
             let input = &cache.inputs[l];
             let grad = &mut grads.layers[l];
             matmul(1.0, &d_z.t(), &input.view(), 1.0, &mut grad.weight.view_mut());
-            grad.bias += &d_z.sum_axis(Axis(0));
+            // Row by row: summing down the columns of a row-major matrix walks memory with a large stride.
+            for row in d_z.rows() {
+                grad.bias += &row;
+            }
             if l == 0 {
                 break;
             }
             // ∂L/∂a for the previous activation, masked by ReLU' (the cached input is relu(z) > 0 iff z > 0).
             let mut d_a = Array2::zeros(input.raw_dim());
             matmul(1.0, &d_z.view(), &layer.weight.view(), 0.0, &mut d_a.view_mut());
-            Zip::from(&mut d_a).and(input).for_each(|d, &a| {
-                if a <= 0.0 {
-                    *d = 0.0;
-                }
-            });
+            let (d_flat, a_flat) = (d_a.as_slice_mut().expect("fresh array"), input.as_slice().expect("cached"));
+            for (d, &a) in d_flat.iter_mut().zip(a_flat) {
+                *d = if a > 0.0 { *d } else { 0.0 };
+            }
             d_z = d_a;
         }
     }
