@@ -15,6 +15,7 @@ Usage: python benches/bench_core.py [--json] [--repeats N] [--threads T]
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import time
@@ -35,10 +36,10 @@ N_SEGMENTS = 10
 def mlp_flops_per_row(n_in: int, hidden: tuple[int, ...], backward: bool) -> float:
     """FLOPs of one row through a ReLU MLP: forward, plus weight and input gradients when training."""
     sizes = [n_in, *hidden, 1]
-    macs_fwd = sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+    macs_fwd = sum(a * b for a, b in itertools.pairwise(sizes))
     if not backward:
         return 2.0 * macs_fwd
-    macs_dx = sum(a * b for a, b in zip(sizes[1:-1], sizes[2:], strict=True))  # no input grad for layer 0
+    macs_dx = sum(a * b for a, b in itertools.pairwise(sizes[1:]))  # no input gradient for layer 0
     return 2.0 * (2 * macs_fwd + macs_dx)
 
 
@@ -169,14 +170,12 @@ def main() -> None:
     print(f"threads: {args.threads}   torch.mm 1024^3 rate: {peak:.1f} GFLOP/s (the peak used below)")
     print(f"{'round':>12} {'rust ms':>9} {'torch ms':>9} {'speedup':>8} {'of peak':>8}")
     for batch in (64, 512, 2048):
-        print(
-            f"{'batch ' + str(batch):>12} {result[f'rust_ms_b{batch}']:9.2f} {result[f'torch_ms_b{batch}']:9.2f}"
-            f" {result[f'speedup_round_b{batch}']:7.2f}x {result[f'peak_fraction_b{batch}']:8.0%}"
-        )
+        rust, torch_ms = result[f"rust_ms_b{batch}"], result[f"torch_ms_b{batch}"]
+        speedup, peak_fraction = result[f"speedup_round_b{batch}"], result[f"peak_fraction_b{batch}"]
+        print(f"{'batch ' + str(batch):>12} {rust:9.2f} {torch_ms:9.2f} {speedup:7.2f}x {peak_fraction:8.0%}")
     for n in (1, 16):
-        print(
-            f"inference of {n:>2} obs: rust {result[f'infer_us_{n}']:.1f} us, torch {result[f'torch_infer_us_{n}']:.1f} us"
-        )
+        rust_us, torch_us = result[f"infer_us_{n}"], result[f"torch_infer_us_{n}"]
+        print(f"inference of {n:>2} obs: rust {rust_us:.1f} us, torch {torch_us:.1f} us")
 
 
 if __name__ == "__main__":
