@@ -7,14 +7,24 @@ The public API: :class:`RewardNet` (the learned reward), :class:`Trainer` with :
 
 from phirl_gym._core import FORMAT_VERSION, AnnotatedDemo, RewardNet, Trainer, Transitions
 from phirl_gym.config import TrainerConfig
-from phirl_gym.errors import ConfigError, InvalidValueError, ModelFileError, PhirlError, ShapeError
+from phirl_gym.errors import (
+    AnnotationError,
+    ConfigError,
+    DatasetError,
+    InvalidValueError,
+    ModelFileError,
+    PhirlError,
+    ShapeError,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "FORMAT_VERSION",
     "AnnotatedDemo",
+    "AnnotationError",
     "ConfigError",
+    "DatasetError",
     "InvalidValueError",
     "ModelFileError",
     "PhirlError",

@@ -26,3 +26,11 @@ class ConfigError(PhirlError, ValueError):
 
 class ModelFileError(PhirlError, OSError):
     """A model file is missing, truncated, corrupt, lacks tensors, or has an unknown format version."""
+
+
+class DatasetError(PhirlError, ValueError):
+    """A demonstration file is unreadable or inconsistent; the message names the file and the field."""
+
+
+class AnnotationError(PhirlError, ValueError):
+    """A progress-annotation file is unreadable or inconsistent with its dataset."""
