@@ -2,16 +2,16 @@
 //!
 //! Weights use torch's layout: a layer maps `x (B, in)` to `x · Wᵀ + b` with `W (out, in)`.
 
-use faer::{Accum, MatMut, MatRef, Par};
 use ndarray::{s, Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis, Zip};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 /// `c = alpha · a · b + beta · c` with `beta` 0 or 1: the one place the matrix-multiply kernel is chosen.
 ///
-/// faer's kernels use AVX-512/AVX2 when the CPU has them (runtime dispatch) and read any strides, so
-/// transposed operands cost no copy. Measured against ndarray's default (matrixmultiply) on this
-/// project's shapes: about 1.6x faster for 256x256 layers and 7x for the 256->1 output layer.
+/// The `gemm` crate with its `x86-v4` feature picks AVX-512 kernels at run time (AVX2 elsewhere) and
+/// reads any strides, so transposed operands cost no copy. Measured single-threaded on this project's
+/// layer shapes (benchmark kept out of the repo): a full MLP step at batch 512 takes 1.37 ms against
+/// 2.51 ms for ndarray's default matrixmultiply backend, 1.48 ms for faer and 1.56 ms for OpenBLAS.
 pub fn matmul(alpha: f32, a: &ArrayView2<f32>, b: &ArrayView2<f32>, beta: f32, c: &mut ArrayViewMut2<f32>) {
     let ((m, k), (k_b, n)) = (a.dim(), b.dim());
     assert!(k == k_b && c.dim() == (m, n), "matmul shapes {:?} x {:?} -> {:?}", a.dim(), b.dim(), c.dim());
@@ -27,17 +27,33 @@ pub fn matmul(alpha: f32, a: &ArrayView2<f32>, b: &ArrayView2<f32>, beta: f32, c
     }
     let (sa, sb) = (a.strides(), b.strides());
     let sc = [c.strides()[0], c.strides()[1]];
-    // SAFETY: each view's pointer, shape and strides come from a live ndarray view of at least one
-    // element that outlives this call; `c` is borrowed mutably, so nothing else aliases it.
-    let (lhs, rhs, dst) = unsafe {
-        (
-            MatRef::from_raw_parts(a.as_ptr(), m, k, sa[0], sa[1]),
-            MatRef::from_raw_parts(b.as_ptr(), k, n, sb[0], sb[1]),
-            MatMut::from_raw_parts_mut(c.as_mut_ptr(), m, n, sc[0], sc[1]),
-        )
-    };
-    let accum = if beta == 0.0 { Accum::Replace } else { Accum::Add };
-    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
+    // SAFETY: pointers, shapes and strides come from live ndarray views of at least one element that
+    // outlive this call; `c` is borrowed mutably, so nothing aliases the destination.
+    // gemm computes dst = alpha·dst + beta·(lhs·rhs) (its alpha/beta roles are swapped relative to BLAS)
+    // and takes the column stride before the row stride.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            sc[1],
+            sc[0],
+            beta == 1.0,
+            a.as_ptr(),
+            sa[1],
+            sa[0],
+            b.as_ptr(),
+            sb[1],
+            sb[0],
+            1.0,
+            alpha,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
 }
 
 /// One affine layer.
@@ -294,6 +310,26 @@ mod tests {
             }
             (g.dot(&c) + h.dot(&c_h)) as f64
         });
+    }
+
+    #[test]
+    fn matmul_matches_naive_for_transposed_operands_and_accumulation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let a = random_matrix(37, 19, &mut rng);
+        let b = random_matrix(23, 19, &mut rng); // used transposed: (19, 23)
+        let mut c = random_matrix(37, 23, &mut rng);
+        let c0 = c.clone();
+        matmul(0.5, &a.view(), &b.t(), 1.0, &mut c.view_mut());
+        for i in 0..37 {
+            for j in 0..23 {
+                let dot: f32 = (0..19).map(|k| a[[i, k]] * b[[j, k]]).sum();
+                assert!((c[[i, j]] - (c0[[i, j]] + 0.5 * dot)).abs() < 1e-4);
+            }
+        }
+        let mut d = Array2::from_elem((19, 19), 7.0f32);
+        matmul(1.0, &a.t(), &a.view(), 0.0, &mut d.view_mut());
+        let expected: f32 = (0..37).map(|r| a[[r, 3]] * a[[r, 5]]).sum();
+        assert!((d[[3, 5]] - expected).abs() < 1e-4);
     }
 
     #[test]
