@@ -29,8 +29,8 @@ rust-test:
 	cargo test --release --quiet
 
 lint: setup
-	$(VENV)/bin/ruff check phirl_gym tests benches examples
-	$(VENV)/bin/ruff format --check phirl_gym tests benches examples
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test: build rust-test lint
 	$(PY) -m pytest -q
