@@ -1,29 +1,229 @@
-"""The ``phirl`` command line."""
+"""The ``phirl`` command line.
+
+Subcommands:
+
+* ``phirl collect --env lift|pointlift --preset ph|mh --out FILE [--n-demos N] [--seed S] [--workers W]``:
+  scripted operators record a robomimic-format dataset (:func:`phirl_gym.data.collect.collect`).
+* ``phirl annotate --dataset FILE --out FILE.json [--fraction 0.1] [--segments 10] [--annotators 3]
+  [--seed S]``: simulated annotators label a fraction of the demos with progress
+  (:func:`phirl_gym.data.annotate.annotate`).
+* ``phirl inspect FILE``: summarise a dataset, an annotation file or an annotation folder
+  (:func:`phirl_gym.data.inspect.describe`).
+* ``phirl train ...``, ``phirl evaluate RUN``, ``phirl compare RUN_A RUN_B``: learn a PHIRL/AIRL reward and
+  policy, evaluate it with the paper's protocol, compare two runs (:mod:`phirl_gym.train`,
+  :mod:`phirl_gym.evaluate`).
+* ``phirl demo``: the whole pipeline on a built-in default (:mod:`phirl_gym.demo`).
+
+Bad input (a missing or corrupt file, a field out of range, a bad option) ends with one line on stderr
+that names the file and the field, and exit code 2; never a traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
 
-from phirl_gym.errors import PhirlError
+from phirl_gym.errors import ConfigError, PhirlError
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are a single line (exit code 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from phirl_gym.demo import run_core_demo
+    from phirl_gym.demo import DemoSettings, run_demo
 
-    run_core_demo(rounds=args.rounds, seed=args.seed)
+    run_demo(DemoSettings(out=args.out, timesteps=args.timesteps, episodes=args.episodes, seed=args.seed))
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    import json
+
+    from phirl_gym.train import RunConfig, train
+
+    overrides = json.loads(Path(args.config).read_text()) if args.config else {}
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{args.config}: must hold a JSON object of run config fields")
+    given = {
+        "env": args.env,
+        "dataset": args.dataset,
+        "annotations": args.annotations or "",
+        "method": args.method,
+        "algo": args.algo,
+        "timesteps": args.timesteps,
+        "seed": args.seed,
+        "n_envs": args.n_envs,
+    }
+    if args.checkpoint_every is not None:
+        given["checkpoint_every"] = args.checkpoint_every
+    config = RunConfig.from_dict({**overrides, **given})
+    run = train(config, args.out, resume=args.resume, progress=not args.no_progress)
+    print(f"wrote {run}: reward.safetensors, trainer.safetensors, policy.zip, metrics.csv, config.json")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from phirl_gym.evaluate import evaluate_run
+
+    _check(args.episodes >= 1, "--episodes", f"must be >= 1, got {args.episodes}")
+    result = evaluate_run(args.run, episodes=args.episodes, horizon=args.horizon, seed=args.seed)
+    print(
+        f"{args.run}: {result['success_count']}/{result['episodes']} successes "
+        f"({result['success_rate']:.0%}), "
+        f"env reward {result['env_reward_mean']:.2f} +- {result['env_reward_std']:.2f}; wrote eval.json"
+    )
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from phirl_gym.evaluate import comparison_table, load_eval
+
+    print(comparison_table(args.run_a, load_eval(args.run_a), args.run_b, load_eval(args.run_b)))
+    return 0
+
+
+def _check(condition: bool, option: str, message: str) -> None:
+    if not condition:
+        raise ConfigError(f"{option}: {message}")
+
+
+def _collect(args: argparse.Namespace) -> int:
+    from phirl_gym.data.collect import collect
+
+    _check(args.n_demos is None or args.n_demos >= 1, "--n-demos", f"must be >= 1, got {args.n_demos}")
+    _check(args.workers >= 1, "--workers", f"must be >= 1, got {args.workers}")
+
+    summary = collect(
+        args.env,
+        args.preset,
+        args.out,
+        n_demos=args.n_demos,
+        seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    rates = ", ".join(f"{op} {wins}/{count}" for op, (wins, count) in summary.by_operator.items())
+    failures = ", ".join(f"{k} {v}" for k, v in sorted(summary.failures.items())) or "none"
+    print(
+        f"wrote {summary.path}: {summary.n_demos} demos, {summary.total_steps} steps in "
+        f"{summary.seconds:.1f} s with {summary.workers} worker(s)"
+    )
+    print(f"  successful: {rates}; failures: {failures}; discarded failed episodes: {summary.discarded}")
+    print("  masks: " + ", ".join(f"{k} ({v})" for k, v in summary.masks.items()))
+    return 0
+
+
+def _annotate(args: argparse.Namespace) -> int:
+    from phirl_gym.data.annotate import annotate
+
+    _check(0.0 < args.fraction <= 1.0, "--fraction", f"{args.fraction} is outside (0, 1]")
+    _check(args.segments >= 1, "--segments", f"must be >= 1, got {args.segments}")
+    _check(args.annotators >= 1, "--annotators", f"must be >= 1, got {args.annotators}")
+
+    annotations = annotate(
+        args.dataset,
+        args.out,
+        fraction=args.fraction,
+        segments=args.segments,
+        annotators=args.annotators,
+        seed=args.seed,
+        progress=not args.no_progress,
+    )
+    finals = [ann.final_progress for ann in annotations]
+    print(
+        f"wrote {args.out}: {len(annotations)} demos of {args.dataset} annotated by "
+        f"{', '.join(annotations.annotator_ids)}; mean final progress {sum(finals) / len(finals):.1f}"
+    )
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from phirl_gym.data.inspect import describe
+
+    print(describe(args.file))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every ``phirl`` subcommand."""
-    parser = argparse.ArgumentParser(prog="phirl", description="PHIRL: progress-shaped adversarial IRL.")
+    parser = _Parser(prog="phirl", description="PHIRL: progress-shaped adversarial IRL.")
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="run the main pipeline on its built-in default")
-    demo.add_argument("--rounds", type=int, default=300, help="trainer rounds")
+
+    demo = sub.add_parser("demo", help="the whole pipeline on a built-in default (PHIRL vs AIRL, ~10 min)")
+    demo.add_argument("--out", default="runs/demo", help="output folder")
+    demo.add_argument("--timesteps", type=int, default=30_000, help="env steps per training run")
+    demo.add_argument("--episodes", type=int, default=50, help="evaluation episodes")
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(handler=_demo)
+
+    train = sub.add_parser("train", help="learn a PHIRL (or AIRL) reward and a policy")
+    train.add_argument("--env", required=True, choices=["lift", "pointlift"])
+    train.add_argument("--dataset", required=True, metavar="FILE", help="robomimic .hdf5 demonstrations")
+    train.add_argument("--annotations", metavar="FILE", help="progress annotations (required for phirl)")
+    train.add_argument("--method", default="phirl", choices=["phirl", "airl"])
+    train.add_argument("--algo", default="sac", choices=["sac", "ppo"])
+    train.add_argument("--timesteps", type=int, default=30_000)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", required=True, metavar="runs/NAME", help="run directory")
+    train.add_argument("--n-envs", type=int, default=1)
+    train.add_argument("--config", metavar="FILE.json", help="run config fields (trainer, algo_kwargs, ...)")
+    train.add_argument("--checkpoint-every", type=int, default=None, metavar="N", help="env steps")
+    train.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(handler=_train)
+
+    evaluate = sub.add_parser("evaluate", help="the paper's protocol: success and env reward over episodes")
+    evaluate.add_argument("run", metavar="RUN", help="run directory of `phirl train`")
+    evaluate.add_argument("--episodes", type=int, default=50)
+    evaluate.add_argument("--horizon", type=int, default=None, help="steps per episode (default: the run's)")
+    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.set_defaults(handler=_evaluate)
+
+    compare = sub.add_parser("compare", help="two evaluated runs side by side with significance tests")
+    compare.add_argument("run_a", metavar="RUN_A")
+    compare.add_argument("run_b", metavar="RUN_B")
+    compare.set_defaults(handler=_compare)
+
+    collect = sub.add_parser("collect", help="record demonstrations with scripted operators (robomimic HDF5)")
+    collect.add_argument("--env", required=True, choices=["lift", "pointlift"])
+    collect.add_argument(
+        "--preset",
+        required=True,
+        choices=["ph", "mh"],
+        help="ph: 200 proficient demos; mh: 300 from 6 operators",
+    )
+    collect.add_argument(
+        "--out", required=True, metavar="FILE", help="destination .hdf5 (written atomically)"
+    )
+    collect.add_argument("--n-demos", type=int, default=None, metavar="N", help="scale the preset to N demos")
+    collect.add_argument("--seed", type=int, default=0)
+    collect.add_argument("--workers", type=int, default=1, metavar="W", help="worker processes")
+    collect.add_argument("--no-progress", action="store_true", help="no progress bar")
+    collect.set_defaults(handler=_collect)
+
+    annotate = sub.add_parser(
+        "annotate", help="label a fraction of a dataset's demos with simulated annotators"
+    )
+    annotate.add_argument("--dataset", required=True, metavar="FILE", help="robomimic .hdf5 with states")
+    annotate.add_argument("--out", required=True, metavar="FILE.json", help="destination annotation file")
+    annotate.add_argument("--fraction", type=float, default=0.1, help="share of demos to annotate, in (0, 1]")
+    annotate.add_argument("--segments", type=int, default=10, help="equal segments per demo")
+    annotate.add_argument("--annotators", type=int, default=3, help="simulated annotators")
+    annotate.add_argument("--seed", type=int, default=0)
+    annotate.add_argument("--no-progress", action="store_true", help="no progress bar")
+    annotate.set_defaults(handler=_annotate)
+
+    inspect = sub.add_parser("inspect", help="summarise a dataset or an annotation file/folder")
+    inspect.add_argument("file", metavar="FILE", help=".hdf5 dataset, annotation .json or annotation folder")
+    inspect.set_defaults(handler=_inspect)
     return parser
 
 
@@ -32,8 +232,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args))
+    except BrokenPipeError:  # e.g. `phirl inspect FILE | head`: the reader left, which is no error
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     except (PhirlError, OSError) as err:
-        print(f"phirl {args.command}: error: {err}", file=sys.stderr)
+        message = " ".join(str(err).split())  # one line, whatever the exception's text holds
+        print(f"phirl {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"phirl {args.command}: interrupted", file=sys.stderr)
