@@ -1,8 +1,22 @@
+import json
+
+import pytest
 from rich.console import Console
 
-from phirl_gym.demo import run_core_demo
+from phirl_gym.demo import DemoSettings, run_demo
 
 
-def test_core_demo_learns_a_potential_that_tracks_progress():
-    result = run_core_demo(rounds=150, seed=1, console=Console(quiet=True))
-    assert result["spearman_potential_vs_progress"] > 0.3
+@pytest.mark.slow
+def test_demo_pipeline_writes_the_comparison_and_plots(tmp_path):
+    settings = DemoSettings(out=str(tmp_path / "demo"), ph_demos=5, mh_demos=6, timesteps=1500, episodes=3)
+    summary = run_demo(settings, console=Console(quiet=True))
+    out = tmp_path / "demo"
+    assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(summary))
+    for preset in ("ph", "mh"):
+        row = summary["datasets"][preset]
+        assert row["phirl"]["episodes"] == 3 and row["airl"]["episodes"] == 3
+        assert 0.0 <= row["welch_p"] <= 1.0 and 0.0 <= row["success_p"] <= 1.0
+        for name in (f"learning_curves_{preset}.png", f"reward_along_demos_{preset}.png"):
+            assert (out / name).read_bytes()[:4] == b"\x89PNG"
+        for method in ("phirl", "airl"):
+            assert (out / f"{preset}_{method}" / "eval.json").exists()

@@ -1,0 +1,100 @@
+"""Overhead of PHIRL on SB3 training in robosuite Lift, measured in one run.
+
+For PPO and for SAC: env steps per second of training with the env reward, against the same training
+(same algorithm, seed and budget) with the PHIRL VecEnv wrapper, the callback (one round per rollout for
+PPO, every ``update_every`` steps for SAC) and, for SAC, the relabelling replay buffer. The reward net is
+the default (256, 256). The two runs alternate ``--repeats`` times and medians are compared.
+
+Usage: python benches/bench_loop.py [--json] [--ppo-steps N] [--sac-steps N] [--repeats R]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.env_util import make_vec_env
+
+import phirl_gym  # noqa: F401  (registers the environments)
+from phirl_gym import AnnotatedDemo, Trainer, TrainerConfig
+from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
+from phirl_gym.wrappers import PHIRLVecReward
+
+ENV = "phirl_gym/Lift-v0"
+
+
+def synthetic_expert(obs_dim: int, rng: np.random.Generator) -> tuple[ExpertData, list[AnnotatedDemo]]:
+    obs = rng.standard_normal((2000, obs_dim)).astype(np.float32)
+    expert = ExpertData(obs, rng.uniform(-1, 1, (2000, 7)), obs + 0.01, np.zeros(2000))
+    demos = [
+        AnnotatedDemo(obs[i * 61 : (i + 1) * 61], np.arange(0, 61, 6), np.linspace(0, 100, 11))
+        for i in range(20)
+    ]
+    return expert, demos
+
+
+def run(algo: str, steps: int, with_phirl: bool, seed: int = 0) -> float:
+    """Env steps per second of one training run."""
+    venv = make_vec_env(ENV, n_envs=1, seed=seed)
+    kwargs: dict = {"seed": seed}
+    if algo == "ppo":
+        kwargs.update(n_steps=steps // 2, batch_size=64, n_epochs=2)
+    else:
+        kwargs.update(learning_starts=steps // 4, batch_size=256)
+    callback = None
+    if with_phirl:
+        expert, demos = synthetic_expert(venv.observation_space.shape[0], np.random.default_rng(seed))
+        trainer = Trainer(venv.observation_space.shape[0], TrainerConfig(seed=seed))
+        trainer.add_annotated_demos(demos)
+        venv = PHIRLVecReward(venv, trainer)
+        callback = PHIRLCallback(trainer, expert, update_every=500)
+        if algo == "sac":
+            kwargs["replay_buffer_class"] = PHIRLReplayBuffer
+    model = (PPO if algo == "ppo" else SAC)("MlpPolicy", venv, **kwargs)
+    start = time.perf_counter()
+    model.learn(steps, callback=callback)
+    elapsed = time.perf_counter() - start
+    venv.close()
+    return steps / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--ppo-steps", type=int, default=2048)
+    parser.add_argument("--sac-steps", type=int, default=1200)
+    parser.add_argument("--repeats", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    result: dict[str, float] = {}
+    for algo, steps in (("ppo", args.ppo_steps), ("sac", args.sac_steps)):
+        base, phirl = [], []
+        for _ in range(args.repeats):
+            base.append(run(algo, steps, with_phirl=False))
+            phirl.append(run(algo, steps, with_phirl=True))
+        b, p = statistics.median(base), statistics.median(phirl)
+        result[f"steps_per_s_{algo}_env_reward"] = b
+        result[f"steps_per_s_{algo}_phirl"] = p
+        result[f"overhead_{algo}"] = b / p - 1.0
+    if args.json:
+        print(json.dumps(result))
+        return
+    for algo in ("ppo", "sac"):
+        overhead = result[f"overhead_{algo}"]
+        base = result[f"steps_per_s_{algo}_env_reward"]
+        phirl = result[f"steps_per_s_{algo}_phirl"]
+        print(
+            f"{algo.upper()}: env reward {base:.1f} steps/s, PHIRL {phirl:.1f} steps/s, "
+            f"overhead {overhead:+.1%}"
+        )
+
+
+if __name__ == "__main__":
+    main()

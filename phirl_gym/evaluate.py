@@ -1,0 +1,252 @@
+"""The paper's evaluation protocol, the statistics of a comparison, and plots.
+
+Protocol (PHIRL paper, section IV-B): a fixed seed, 50 rounds of 300 steps with the trained policy
+acting deterministically; an episode succeeds if the cube is lifted at any step; the environment's
+shaped reward is summed per episode. Comparisons use Welch's t-test on the per-episode env rewards
+(``scipy.stats.ttest_ind(equal_var=False)``) and a two-proportion z-test on success counts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from scipy import stats
+from stable_baselines3 import PPO, SAC
+
+from phirl_gym.data import atomic_path
+from phirl_gym.errors import ConfigError
+
+ENV_IDS = {"lift": "phirl_gym/Lift-v0", "pointlift": "phirl_gym/PointLift-v0"}
+
+
+def _run_config(run: Path) -> dict[str, Any]:
+    path = run / "config.json"
+    if not path.exists():
+        raise ConfigError(f"{run}: not a training run (no config.json)")
+    return json.loads(path.read_text())
+
+
+def evaluate_policy(
+    policy: Any, env: gym.Env, episodes: int = 50, seed: int = 0, horizon: int | None = None
+) -> dict[str, Any]:
+    """Run ``episodes`` episodes; success = ``info["is_success"]`` at any step.
+
+    Args:
+        policy: Anything with SB3's ``predict(obs, deterministic=True)``.
+        env: The environment (its own horizon truncates episodes unless ``horizon`` is given).
+        episodes: Number of episodes.
+        seed: The first reset is seeded with it (later resets continue the generator).
+        horizon: Maximum steps per episode.
+
+    Returns:
+        Success count and rate, mean and std env reward, and the per-episode values.
+    """
+    rewards, successes, lengths = [], [], []
+    obs, _ = env.reset(seed=seed)
+    for _ in range(episodes):
+        total, success, steps = 0.0, False, 0
+        while True:
+            action, _ = policy.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(info.get("env_reward", reward))
+            success |= bool(info.get("is_success", False))
+            steps += 1
+            if terminated or truncated or (horizon is not None and steps >= horizon):
+                break
+        rewards.append(total)
+        successes.append(success)
+        lengths.append(steps)
+        obs, _ = env.reset()
+    return {
+        "episodes": episodes,
+        "seed": seed,
+        "success_count": int(sum(successes)),
+        "success_rate": float(np.mean(successes)),
+        "env_reward_mean": float(np.mean(rewards)),
+        "env_reward_std": float(np.std(rewards, ddof=1)) if episodes > 1 else 0.0,
+        "episode_env_rewards": rewards,
+        "episode_successes": successes,
+        "episode_lengths": lengths,
+    }
+
+
+def evaluate_run(
+    run: str | os.PathLike[str], episodes: int = 50, horizon: int | None = None, seed: int = 0
+) -> dict[str, Any]:
+    """Evaluate a run's ``policy.zip`` with the paper's protocol and write ``eval.json`` into the run.
+
+    Args:
+        run: Run directory written by ``phirl train``.
+        episodes: Episodes (the paper: 50).
+        horizon: Steps per episode (the paper: 300; default the run's env horizon).
+        seed: Evaluation seed.
+
+    Returns:
+        The evaluation (also in ``<run>/eval.json``).
+    """
+    run_dir = Path(run)
+    config = _run_config(run_dir)
+    algo = SAC if config["algo"] == "sac" else PPO
+    policy_path = run_dir / "policy.zip"
+    if not policy_path.exists():
+        raise ConfigError(f"{run_dir}: no policy.zip (has the run finished?)")
+    model = algo.load(policy_path, device="cpu")
+    env_horizon = horizon if horizon is not None else config.get("horizon")
+    kwargs = {} if env_horizon is None else {"horizon": env_horizon}
+    env = gym.make(ENV_IDS[config["env"]], **kwargs)
+    try:
+        result = evaluate_policy(model, env, episodes=episodes, seed=seed, horizon=env_horizon)
+    finally:
+        env.close()
+    result.update(
+        {"run": str(run_dir), "method": config["method"], "algo": config["algo"], "env": config["env"]}
+    )
+    with atomic_path(run_dir / "eval.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    return result
+
+
+def two_proportion_test(successes_a: int, n_a: int, successes_b: int, n_b: int) -> tuple[float, float]:
+    """Two-sided two-proportion z-test with pooled variance; returns (z, p). p = 1 when both are 0 or 1."""
+    pooled = (successes_a + successes_b) / (n_a + n_b)
+    se = math.sqrt(pooled * (1 - pooled) * (1 / n_a + 1 / n_b))
+    if se == 0.0:
+        return 0.0, 1.0
+    z = (successes_a / n_a - successes_b / n_b) / se
+    return z, float(2 * stats.norm.sf(abs(z)))
+
+
+def compare(eval_a: dict[str, Any], eval_b: dict[str, Any]) -> dict[str, float]:
+    """Welch's t-test on per-episode env rewards and a two-proportion test on success."""
+    a, b = np.asarray(eval_a["episode_env_rewards"]), np.asarray(eval_b["episode_env_rewards"])
+    if np.ptp(np.concatenate([a, b])) == 0.0:
+        t, p = 0.0, 1.0
+    else:
+        welch = stats.ttest_ind(a, b, equal_var=False)
+        t, p = float(welch.statistic), float(welch.pvalue)
+    z, p_success = two_proportion_test(eval_a["success_count"], len(a), eval_b["success_count"], len(b))
+    return {"welch_t": t, "welch_p": p, "success_z": z, "success_p": p_success}
+
+
+def load_eval(run: str | os.PathLike[str]) -> dict[str, Any]:
+    """A run's ``eval.json`` (ConfigError if it has not been evaluated)."""
+    path = Path(run) / "eval.json"
+    if not path.exists():
+        raise ConfigError(f"{run}: no eval.json; run `phirl evaluate {run}` first")
+    return json.loads(path.read_text())
+
+
+def comparison_table(name_a: str, eval_a: dict[str, Any], name_b: str, eval_b: dict[str, Any]) -> str:
+    """Plain-text side-by-side table with the test results."""
+    s = compare(eval_a, eval_b)
+    rows = [
+        ("", name_a, name_b),
+        ("episodes", str(eval_a["episodes"]), str(eval_b["episodes"])),
+        ("successes", str(eval_a["success_count"]), str(eval_b["success_count"])),
+        ("success rate", f"{eval_a['success_rate']:.0%}", f"{eval_b['success_rate']:.0%}"),
+        ("env reward mean", f"{eval_a['env_reward_mean']:.2f}", f"{eval_b['env_reward_mean']:.2f}"),
+        ("env reward std", f"{eval_a['env_reward_std']:.2f}", f"{eval_b['env_reward_std']:.2f}"),
+    ]
+    width = max(len(r[0]) for r in rows) + 2
+    col = max(len(c) for r in rows for c in r[1:]) + 2
+    lines = [f"{r[0]:<{width}}{r[1]:>{col}}{r[2]:>{col}}" for r in rows]
+    lines.append(f"Welch's t-test on env reward: t = {s['welch_t']:.2f}, p = {s['welch_p']:.3g}")
+    lines.append(f"two-proportion z-test on success: z = {s['success_z']:.2f}, p = {s['success_p']:.3g}")
+    return "\n".join(lines)
+
+
+def _read_metrics(run: Path) -> dict[str, np.ndarray]:
+    import csv
+
+    with open(run / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    keys = rows[0].keys() if rows else []
+    return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in keys}
+
+
+def plot_learning_curves(runs: dict[str, str | os.PathLike[str]], out: str | os.PathLike[str]) -> Path:
+    """Success rate and mean env reward against env steps for several runs, one PNG.
+
+    Args:
+        runs: Label -> run directory (each with ``metrics.csv``).
+        out: PNG path (written atomically).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for label, run in runs.items():
+        m = _read_metrics(Path(run))
+        if "timesteps" not in m:
+            continue
+        for ax, key in zip(axes, ("success_rate", "env_reward_mean"), strict=True):
+            if key in m:
+                ax.plot(m["timesteps"], m[key], label=label)
+    for ax, title in zip(
+        axes, ("training success rate (last 100 episodes)", "mean env reward per step"), strict=True
+    ):
+        ax.set_title(title)
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return Path(out)
+
+
+def plot_reward_along_demos(
+    reward_nets: dict[str, Any],
+    dataset: Any,
+    annotations: Any,
+    out: str | os.PathLike[str],
+    max_demos: int = 3,
+) -> Path:
+    """Learned reward ``g`` (cumulative) and potential ``h`` along annotated demos, against progress.
+
+    Args:
+        reward_nets: Label -> :class:`~phirl_gym.RewardNet`.
+        dataset: The :class:`~phirl_gym.data.RobomimicDataset` the annotations refer to.
+        annotations: The :class:`~phirl_gym.data.AnnotationSet`.
+        out: PNG path.
+        max_demos: How many annotated demos to draw.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(annotations.demos)[:max_demos]
+    fig, axes = plt.subplots(len(names), 2, figsize=(10, 2.8 * len(names)), squeeze=False)
+    for row, name in enumerate(names):
+        any_net = next(iter(reward_nets.values()))
+        states = dataset.demo_states(name, any_net.obs_keys)
+        b, p = annotations.boundaries(name), annotations.progress(name)
+        for label, net in reward_nets.items():
+            g, h = net.reward(states[:-1]), net.potential(states)
+            cum = np.concatenate([[0.0], np.cumsum(g)])
+            axes[row, 0].plot(cum - cum[b[0]], label=f"{label}: cumulative g")
+            axes[row, 1].plot(h - h[b[0]], label=f"{label}: h - h(s_0)")
+        for ax in axes[row]:
+            twin = ax.twinx()
+            twin.plot(b, p, "k--o", markersize=3, label="progress")
+            twin.set_ylim(-5, 105)
+            twin.set_ylabel("progress")
+            ax.set_xlabel(f"{name}: step")
+            ax.grid(alpha=0.3)
+        axes[row, 0].legend(fontsize=7, loc="upper left")
+        axes[row, 1].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return Path(out)

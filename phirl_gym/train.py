@@ -1,0 +1,423 @@
+"""``phirl train``: demonstrations plus progress annotations in, a learned reward and a policy out.
+
+A run directory holds ``config.json`` (everything that defines the run), ``reward.safetensors`` (the
+learned reward net), ``trainer.safetensors`` (full trainer state), ``policy.zip`` (SB3), ``metrics.csv``
+(one row per PHIRL round) and ``checkpoint/`` (the latest checkpoint, for ``--resume``).
+
+Checkpoints are taken every ``checkpoint_every`` env steps at a rollout boundary and hold the trainer,
+the policy with its optimisers, the replay buffer (SAC), the callback state, every RNG state and the
+environments' simulator states, so a killed run resumes where the checkpoint left it; with the same
+seed a resumed PointLift run ends with exactly the reward net of an uninterrupted one. A checkpoint is
+written into a fresh folder and becomes current by an atomic rename of a pointer file.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import pickle
+import random
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from phirl_gym._core import Trainer
+from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
+from phirl_gym.config import TrainerConfig
+from phirl_gym.data import atomic_path, load_annotations, read_robomimic, to_annotated_demos
+from phirl_gym.errors import ConfigError
+from phirl_gym.wrappers import PHIRLVecReward
+
+ENV_IDS = {"lift": "phirl_gym/Lift-v0", "pointlift": "phirl_gym/PointLift-v0"}
+CHECKPOINT_POINTER = "checkpoint.json"
+
+
+@dataclass
+class RunConfig:
+    """Everything that defines a training run (stored as ``config.json``; a resume must match it)."""
+
+    env: str = "pointlift"
+    """``lift`` or ``pointlift``."""
+    dataset: str = ""
+    """robomimic HDF5 file of demonstrations."""
+    annotations: str = ""
+    """Progress annotations (project JSON file or the authors' folder); unused by AIRL."""
+    method: str = "phirl"
+    """``phirl`` or ``airl`` (the same run with every shaping weight 0)."""
+    algo: str = "sac"
+    """``sac`` or ``ppo``."""
+    timesteps: int = 30_000
+    """Env steps to train for."""
+    seed: int = 0
+    """Seeds the policy, the environments, the trainer and the callback."""
+    n_envs: int = 1
+    """Parallel environments (in one process)."""
+    horizon: int | None = None
+    """Episode length (default: the env's own, 300 for Lift, 50 for PointLift)."""
+    filter_key: str | None = None
+    """Use only the demos of this dataset mask."""
+    trainer: dict[str, Any] = field(default_factory=dict)
+    """TrainerConfig fields overriding the env's defaults."""
+    algo_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of the SB3 algorithm overriding the env's defaults."""
+    update_every: int = 500
+    """SAC: env steps between PHIRL rounds."""
+    policy_window: int = 5000
+    """SAC: recent replay transitions a round's policy set is drawn from."""
+    expert_in_replay: bool = True
+    """SAC: put the demonstration transitions into the replay buffer too (as in DAC); their rewards are
+    computed at sample time like every other transition."""
+    normalize_reward: bool = True
+    """PPO: divide relabelled rewards by their running std."""
+    reward: str = "f"
+    """Reward the policy is trained on: ``f`` (AIRL's) or ``g``."""
+    checkpoint_every: int = 10_000
+    """Env steps between checkpoints (0: none)."""
+    torch_threads: int = 1
+    """Threads of torch (small policy nets run fastest single-threaded)."""
+
+    def trainer_config(self) -> TrainerConfig:
+        """The trainer config: env defaults, then overrides, then AIRL's zero shaping weights."""
+        config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
+        if self.method == "airl":
+            config = dataclasses.replace(config, w_r=0.0, w_rr=0.0, w_phi=0.0, w_rank=0.0)
+        return config
+
+    def validate(self) -> None:
+        """Raise ConfigError on unknown choices."""
+        choices = {"env": ENV_IDS, "method": ("phirl", "airl"), "algo": ("sac", "ppo"), "reward": ("f", "g")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
+        if self.timesteps <= 0 or self.n_envs <= 0:
+            raise ConfigError("timesteps and n_envs must be positive")
+        if not self.dataset:
+            raise ConfigError("a dataset is required (--dataset)")
+        if self.method == "phirl" and not self.annotations:
+            raise ConfigError("method phirl needs progress annotations (--annotations)")
+        self.trainer_config()
+
+    def to_json(self) -> str:
+        """Stable JSON text."""
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """Build from a dict, refusing unknown fields."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"unknown run config field(s): {', '.join(unknown)}")
+        return cls(**data)
+
+
+#: Trainer defaults per env. PointLift's are tuned so that `phirl train --env pointlift` reaches >= 80%
+#: success at 30k steps (tests/test_learning.py).
+DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
+    "pointlift": {"hidden": (64, 64), "disc_lr": 3e-4, "shape_lr": 3e-4, "disc_batch_size": 256, "n_disc": 1},
+    "lift": {"hidden": (256, 256), "disc_lr": 3e-4, "shape_lr": 3e-4, "disc_batch_size": 256, "n_disc": 1},
+}
+#: SB3 defaults per env and algorithm.
+DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
+    ("pointlift", "sac"): {"learning_starts": 1000, "policy_kwargs": {"net_arch": [64, 64]}},
+    ("pointlift", "ppo"): {"n_steps": 1024, "batch_size": 256, "policy_kwargs": {"net_arch": [64, 64]}},
+    ("lift", "sac"): {"learning_starts": 1000, "policy_kwargs": {"net_arch": [256, 256]}},
+    ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
+}
+
+
+def load_expert(config: RunConfig) -> tuple[ExpertData, Any, list[str]]:
+    """Demonstration transitions, the dataset and its obs keys (the env's default keys)."""
+    env = gym.make(ENV_IDS[config.env])
+    obs_keys = list(env.unwrapped.obs_keys)
+    env.close()
+    dataset = read_robomimic(config.dataset, obs_keys=obs_keys, filter_key=config.filter_key)
+    obs = np.concatenate([dataset.flat_obs(d, obs_keys) for d in dataset.demos])
+    next_obs = np.concatenate([dataset.flat_next_obs(d, obs_keys) for d in dataset.demos])
+    actions = np.concatenate([d.actions for d in dataset.demos])
+    # The tasks end only by time limit, so no demonstration transition is a true termination.
+    return ExpertData(obs, actions, next_obs, np.zeros(len(obs), np.float32)), dataset, obs_keys
+
+
+def make_env(config: RunConfig) -> DummyVecEnv:
+    """The vectorised training env (not yet wrapped with the learned reward)."""
+    kwargs = {} if config.horizon is None else {"horizon": config.horizon}
+    return make_vec_env(ENV_IDS[config.env], n_envs=config.n_envs, seed=config.seed, env_kwargs=kwargs)
+
+
+def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
+    """A fresh SB3 model with the env's defaults and the config's overrides."""
+    kwargs = {**DEFAULT_ALGO[(config.env, config.algo)], **config.algo_kwargs}
+    if config.algo == "sac":
+        return SAC("MlpPolicy", env, seed=config.seed, replay_buffer_class=PHIRLReplayBuffer, **kwargs)
+    return PPO("MlpPolicy", env, seed=config.seed, **kwargs)
+
+
+def put_expert_in_replay(model: SAC, expert: ExpertData) -> int:
+    """Write demonstration transitions at the start of SAC's replay buffer; returns the rows used."""
+    buffer = model.replay_buffer
+    n_envs = buffer.n_envs
+    rows = min(len(expert) // n_envs, buffer.buffer_size // 2)
+    n = rows * n_envs
+    shape = (rows, n_envs)
+    buffer.observations[:rows] = expert.obs[:n].reshape(*shape, -1)
+    buffer.next_observations[:rows] = expert.next_obs[:n].reshape(*shape, -1)
+    buffer.actions[:rows] = expert.actions[:n].reshape(*shape, -1)
+    buffer.rewards[:rows] = 0.0
+    buffer.dones[:rows] = expert.terminated[:n].reshape(shape)
+    buffer.timeouts[:rows] = 0.0
+    buffer.pos = rows
+    return rows
+
+
+# ------------------------------------------------------------------------------------ checkpoints
+
+
+def _rng_states() -> dict[str, Any]:
+    return {
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+        "torch": torch.get_rng_state().numpy().tolist(),
+    }
+
+
+def _set_rng_states(states: dict[str, Any]) -> None:
+    np.random.set_state(states["numpy"])
+    random.setstate(states["python"])
+    torch.set_rng_state(torch.tensor(states["torch"], dtype=torch.uint8))
+
+
+def _env_snapshot(venv: DummyVecEnv) -> list[dict[str, Any]]:
+    out = []
+    for env in venv.envs:
+        base = env.unwrapped
+        out.append({"state": base.get_state(), "rng": base.np_random.bit_generator.state, "t": base._t})
+    return out
+
+
+def _restore_envs(venv: DummyVecEnv, snapshots: list[dict[str, Any]]) -> None:
+    for env, snap in zip(venv.envs, snapshots, strict=True):
+        base = env.unwrapped
+        base.set_state(snap["state"])
+        base.np_random.bit_generator.state = snap["rng"]
+        base._t = snap["t"]
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def save_checkpoint(run_dir: Path, model: BaseAlgorithm, trainer: Trainer, callback: PHIRLCallback) -> Path:
+    """Write a complete checkpoint into a new folder, then point ``checkpoint.json`` at it."""
+    steps = model.num_timesteps
+    folder = run_dir / f"checkpoint-{steps}"
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    trainer.save(folder / "trainer.safetensors")
+    buffer = io.BytesIO()
+    model.save(buffer)
+    _write_bytes(folder / "policy.zip", buffer.getvalue())
+    if isinstance(model, SAC):
+        model.save_replay_buffer(folder / "replay_buffer.pkl")
+    venv = callback.venv
+    state = {
+        "num_timesteps": steps,
+        "rng": _rng_states(),
+        "envs": _env_snapshot(venv.venv),
+        "wrapper_last_obs": venv._last_obs,
+        "callback": callback.state(),
+        "expert_rows": callback.expert_rows,
+    }
+    _write_bytes(folder / "state.pkl", pickle.dumps(state))
+    pointer = run_dir / CHECKPOINT_POINTER
+    previous = json.loads(pointer.read_text())["folder"] if pointer.exists() else None
+    _write_bytes(pointer, json.dumps({"folder": folder.name, "num_timesteps": steps}).encode())
+    if previous and previous != folder.name:
+        shutil.rmtree(run_dir / previous, ignore_errors=True)
+    return folder
+
+
+class CheckpointCallback(BaseCallback):
+    """Saves a checkpoint at the first rollout boundary after every ``every`` env steps."""
+
+    def __init__(self, run_dir: Path, every: int, trainer: Trainer, phirl: PHIRLCallback) -> None:
+        super().__init__()
+        self.run_dir, self.every, self.trainer, self.phirl = run_dir, every, trainer, phirl
+        self.next_at = every
+
+    def _init_callback(self) -> None:
+        self.next_at = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps >= self.next_at:
+            save_checkpoint(self.run_dir, self.model, self.trainer, self.phirl)
+            self.next_at = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class RichProgressCallback(BaseCallback):
+    """A rich progress bar with env steps/s and the current success rate."""
+
+    def __init__(self, total: int, phirl: PHIRLCallback, enabled: bool = True) -> None:
+        super().__init__()
+        self.total, self.phirl, self.enabled = total, phirl, enabled
+        self.bar: Progress | None = None
+
+    def _on_training_start(self) -> None:
+        if not self.enabled:
+            return
+        self.bar = Progress(
+            TextColumn("[bold]train"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} steps"),
+            TextColumn("{task.fields[rate]:.0f} steps/s"),
+            TextColumn("success {task.fields[success]}"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+        )
+        self.bar.start()
+        self.task = self.bar.add_task(
+            "train", total=self.total, completed=self.num_timesteps, rate=0.0, success="-"
+        )
+        self.start, self.start_steps = time.perf_counter(), self.num_timesteps
+
+    def _on_step(self) -> bool:
+        if self.bar is not None and self.n_calls % 50 == 0:
+            rate = (self.num_timesteps - self.start_steps) / max(time.perf_counter() - self.start, 1e-9)
+            success = f"{np.mean(self.phirl.successes):.0%}" if self.phirl.successes else "-"
+            self.bar.update(self.task, completed=self.num_timesteps, rate=rate, success=success)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, completed=self.num_timesteps)
+            self.bar.stop()
+
+
+# ----------------------------------------------------------------------------------------- running
+
+
+def write_metrics(path: Path, history: list[dict[str, float]]) -> None:
+    """Write the per-round metrics as CSV (atomically)."""
+    columns = sorted({k for row in history for k in row}, key=lambda k: (k != "timesteps", k))
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(history)
+
+
+def train(
+    config: RunConfig, out: str | os.PathLike[str], resume: bool = False, progress: bool = True
+) -> Path:
+    """Run (or resume) a training run and write its outputs under ``out``.
+
+    Args:
+        config: The run definition.
+        out: Run directory.
+        resume: Continue from the last checkpoint; the stored config must equal ``config``.
+        progress: Show a progress bar.
+
+    Returns:
+        The run directory.
+
+    Raises:
+        ConfigError: Invalid config, or resuming with a config that differs from the stored one.
+    """
+    config.validate()
+    torch.set_num_threads(config.torch_threads)
+    run_dir = Path(out)
+    config_path = run_dir / "config.json"
+    pointer = run_dir / CHECKPOINT_POINTER
+    if resume:
+        if not config_path.exists():
+            raise ConfigError(f"{run_dir}: nothing to resume (no config.json)")
+        stored = RunConfig.from_dict(json.loads(config_path.read_text()))
+        if stored != config:
+            diff = [
+                f"{f.name}: stored {getattr(stored, f.name)!r}, given {getattr(config, f.name)!r}"
+                for f in dataclasses.fields(RunConfig)
+                if getattr(stored, f.name) != getattr(config, f.name)
+            ]
+            raise ConfigError(f"{run_dir}: refusing to resume with a different config ({'; '.join(diff)})")
+    else:
+        if pointer.exists():
+            raise ConfigError(f"{run_dir} already holds a run; use --resume to continue it or another --out")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _write_bytes(config_path, config.to_json().encode())
+
+    expert, dataset, obs_keys = load_expert(config)
+    trainer_config = config.trainer_config()
+    venv = make_env(config)
+    checkpoint = json.loads(pointer.read_text()) if resume and pointer.exists() else None
+
+    if checkpoint is None:
+        trainer = Trainer(expert.obs.shape[1], trainer_config, obs_keys)
+    else:
+        trainer = Trainer.load(run_dir / checkpoint["folder"] / "trainer.safetensors")
+    if config.method == "phirl":
+        trainer.add_annotated_demos(
+            to_annotated_demos(load_annotations(config.annotations), dataset, obs_keys)
+        )
+    reward_env = PHIRLVecReward(venv, trainer, reward=config.reward)
+    phirl = PHIRLCallback(
+        trainer,
+        expert,
+        update_every=config.update_every,
+        policy_window=config.policy_window,
+        normalize_reward=config.normalize_reward,
+        seed=config.seed,
+    )
+
+    if checkpoint is None:
+        model = make_model(config, reward_env)
+        phirl.expert_rows = (
+            put_expert_in_replay(model, expert) if config.algo == "sac" and config.expert_in_replay else 0
+        )
+    else:
+        folder = run_dir / checkpoint["folder"]
+        algo_class = SAC if config.algo == "sac" else PPO
+        model = algo_class.load(folder / "policy.zip", env=reward_env, force_reset=False)
+        if isinstance(model, SAC):
+            model.load_replay_buffer(folder / "replay_buffer.pkl")
+        state = pickle.loads((folder / "state.pkl").read_bytes())
+        reward_env.reset()  # gymnasium's order enforcement; the snapshot below overwrites its effects
+        _restore_envs(venv, state["envs"])
+        reward_env._last_obs = state["wrapper_last_obs"]
+        phirl.load_state(state["callback"])
+        phirl.expert_rows = state["expert_rows"]
+        _set_rng_states(state["rng"])
+
+    callbacks: list[BaseCallback] = [phirl, RichProgressCallback(config.timesteps, phirl, enabled=progress)]
+    if config.checkpoint_every > 0:
+        callbacks.append(CheckpointCallback(run_dir, config.checkpoint_every, trainer, phirl))
+    remaining = config.timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
+
+    trainer.reward_net().save(run_dir / "reward.safetensors")
+    trainer.save(run_dir / "trainer.safetensors")
+    buffer = io.BytesIO()
+    model.save(buffer)
+    _write_bytes(run_dir / "policy.zip", buffer.getvalue())
+    write_metrics(run_dir / "metrics.csv", phirl.history)
+    venv.close()
+    return run_dir

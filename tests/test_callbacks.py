@@ -1,0 +1,99 @@
+"""The callbacks on robosuite Lift: short PPO and SAC runs update the net and relabel rewards."""
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.env_util import make_vec_env
+
+import phirl_gym  # noqa: F401
+from phirl_gym import AnnotatedDemo, Trainer, TrainerConfig
+from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
+from phirl_gym.wrappers import PHIRLVecReward
+
+
+def lift_setup(seed=0):
+    venv = make_vec_env("phirl_gym/Lift-v0", n_envs=1, seed=seed, env_kwargs={"horizon": 40})
+    obs_dim = venv.observation_space.shape[0]
+    rng = np.random.default_rng(seed)
+    # Stand-in demonstrations: random observations around the env's own start observations.
+    start = venv.reset()[0]
+    obs = start + rng.normal(0, 0.02, (200, obs_dim)).astype(np.float32)
+    expert = ExpertData(obs, rng.uniform(-1, 1, (200, 7)), obs + 0.01, np.zeros(200))
+    trainer = Trainer(obs_dim, TrainerConfig(hidden=(32, 32), disc_batch_size=64, demos_per_step=1))
+    boundaries = np.arange(0, 51, 10)
+    trainer.add_annotated_demos([AnnotatedDemo(obs[:51], boundaries, np.linspace(0, 100, 6))])
+    return PHIRLVecReward(venv, trainer), trainer, expert
+
+
+def weights(trainer):
+    return {k: v.copy() for k, v in trainer.reward_net().state_dict().items()}
+
+
+def changed(before, trainer):
+    after = trainer.reward_net().state_dict()
+    return [
+        k
+        for k in before
+        if k.startswith(("reward.", "potential.")) and not np.array_equal(before[k], after[k])
+    ]
+
+
+def test_ppo_rounds_update_the_net_and_relabel_the_rollout():
+    env, trainer, expert = lift_setup()
+    seen = []
+    pop = env.pop_records
+    env.pop_records = lambda: seen.append(pop()) or seen[-1]
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0)
+    callback = PHIRLCallback(trainer, expert, normalize_reward=False)
+    before = weights(trainer)
+    model.learn(64, callback=callback)
+    assert len(callback.history) == 2  # one round per rollout
+    assert callback.history[-1]["n_shape_steps"] == 1.0
+    net_keys = [k for k in before if k.startswith(("reward.", "potential."))]
+    assert changed(before, trainer) == net_keys
+    # The last rollout's buffer holds the updated net's rewards (the horizon-40 truncation inside it
+    # also carries SB3's bootstrap term, so that step is left out).
+    records = seen[-1]
+    obs = np.concatenate([r.obs for r in records])
+    next_obs = np.concatenate([r.next_obs for r in records])
+    expected = trainer.shaped(obs, next_obs, np.zeros(len(obs)))
+    stored = model.rollout_buffer.rewards.reshape(-1)
+    not_done = ~np.concatenate([r.dones for r in records])
+    assert not_done.sum() == 31
+    np.testing.assert_allclose(stored[not_done], expected[not_done], rtol=1e-5, atol=1e-6)
+    emitted = np.concatenate([r.learned_reward for r in records])
+    assert not np.allclose(emitted, expected)  # what the env emitted during the rollout was stale
+
+
+def test_sac_rounds_update_the_net_and_the_buffer_relabels_at_sample_time():
+    env, trainer, expert = lift_setup(1)
+    model = SAC(
+        "MlpPolicy",
+        env,
+        replay_buffer_class=PHIRLReplayBuffer,
+        learning_starts=50,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32, 32]},
+        seed=0,
+    )
+    callback = PHIRLCallback(trainer, expert, update_every=50)
+    before = weights(trainer)
+    model.learn(200, callback=callback)
+    assert len(callback.history) >= 3
+    assert changed(before, trainer)
+    batch = model.replay_buffer.sample(16)
+    expected = trainer.shaped(
+        batch.observations.numpy(), batch.next_observations.numpy(), batch.dones.numpy().ravel()
+    )
+    np.testing.assert_allclose(batch.rewards.numpy().ravel(), expected, rtol=1e-5)
+    stored = model.replay_buffer.rewards[: model.replay_buffer.pos].ravel()
+    assert not np.allclose(stored[:16], expected[:16])  # what was stored is stale by now
+
+
+def test_callback_needs_the_reward_wrapper():
+    venv = make_vec_env("phirl_gym/PointLift-v0", n_envs=1, seed=0)
+    trainer = Trainer(venv.observation_space.shape[0], TrainerConfig(hidden=(8,)))
+    expert = ExpertData(np.zeros((4, 11)), np.zeros((4, 4)), np.zeros((4, 11)), np.zeros(4))
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16)
+    with pytest.raises(TypeError, match="PHIRLVecReward"):
+        model.learn(16, callback=PHIRLCallback(trainer, expert))

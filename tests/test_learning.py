@@ -1,0 +1,102 @@
+"""The loop learns for real on PointLift, and a killed run resumes to the same result.
+
+These run `phirl train` end to end (slow: minutes); `make test-quick` skips them, CI runs them.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from phirl_gym import RewardNet
+from phirl_gym.data.annotate import annotate
+from phirl_gym.data.collect import collect
+from phirl_gym.evaluate import evaluate_run
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def pointlift_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pointlift")
+    data, ann = root / "ph.hdf5", root / "ph_ann.json"
+    collect("pointlift", "ph", data, n_demos=25, seed=0, progress=False)
+    annotate(data, ann, fraction=0.1, segments=10, seed=0, progress=False)
+    return data, ann
+
+
+def phirl(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "phirl_gym.cli", *args], capture_output=True, text=True, check=check
+    )
+
+
+def train_args(data, ann, out, method="phirl", timesteps=30000, extra=()):
+    return [
+        "train",
+        "--env",
+        "pointlift",
+        "--dataset",
+        str(data),
+        "--annotations",
+        str(ann),
+        "--method",
+        method,
+        "--algo",
+        "sac",
+        "--timesteps",
+        str(timesteps),
+        "--seed",
+        "0",
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path):
+    data, ann = pointlift_data
+    results = {}
+    for method in ("phirl", "airl"):
+        start = time.perf_counter()
+        phirl(*train_args(data, ann, tmp_path / method, method=method))
+        evaluation = evaluate_run(tmp_path / method, episodes=50, seed=0)
+        results[method] = (evaluation["success_rate"], time.perf_counter() - start)
+    print(f"\nPointLift, 25 demos (10% annotated), SAC 30k steps: {results}")
+    assert results["phirl"][0] >= 0.8
+
+
+def test_a_killed_run_resumes_to_the_uninterrupted_result(pointlift_data, tmp_path):
+    data, ann = pointlift_data
+    extra = ("--checkpoint-every", "2000")
+    phirl(*train_args(data, ann, tmp_path / "full", timesteps=5000, extra=extra))
+
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "phirl_gym.cli", *train_args(data, ann, killed, timesteps=5000, extra=extra)]
+    )
+    pointer = killed / "checkpoint.json"
+    deadline = time.time() + 600
+    while not pointer.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert pointer.exists(), "no checkpoint appeared"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert json.loads(pointer.read_text())["num_timesteps"] < 5000
+    assert not (killed / "reward.safetensors").exists()
+
+    refused = phirl(*train_args(data, ann, killed, timesteps=6000, extra=(*extra, "--resume")), check=False)
+    assert refused.returncode != 0 and "timesteps" in refused.stderr
+
+    phirl(*train_args(data, ann, killed, timesteps=5000, extra=(*extra, "--resume")))
+    a = RewardNet.load(tmp_path / "full" / "reward.safetensors").state_dict()
+    b = RewardNet.load(killed / "reward.safetensors").state_dict()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert Path(killed / "policy.zip").exists()
