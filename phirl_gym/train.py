@@ -75,10 +75,11 @@ class RunConfig:
     """TrainerConfig fields overriding the env's defaults."""
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the SB3 algorithm overriding the env's defaults."""
-    update_every: int = 500
-    """SAC: env steps between PHIRL rounds."""
-    policy_window: int = 5000
-    """SAC: recent replay transitions a round's policy set is drawn from."""
+    update_every: int | None = None
+    """SAC: env steps between PHIRL rounds (default per env, DEFAULT_RUN)."""
+    policy_window: int | None = None
+    """SAC: recent replay transitions a round's policy set is drawn from (recent, so that their actions
+    are close to the current policy's; default per env)."""
     expert_in_replay: bool = True
     """SAC: put the demonstration transitions into the replay buffer too (as in DAC); their rewards are
     computed at sample time like every other transition."""
@@ -90,6 +91,17 @@ class RunConfig:
     """Env steps between checkpoints (0: none)."""
     torch_threads: int = 1
     """Threads of torch (small policy nets run fastest single-threaded)."""
+    select_every: int | None = None
+    """Every this many env steps, evaluate the deterministic policy on ``select_episodes`` episodes of a
+    separate env (fixed seed) and keep the best one as ``policy.zip`` (the last is ``policy_last.zip``), as
+    the paper picks its best models; 0 keeps the last policy (default per env)."""
+    select_episodes: int = 10
+    """Episodes of each selection evaluation."""
+
+    def setting(self, name: str) -> Any:
+        """A field's value, or the env's default (DEFAULT_RUN) when the field is None."""
+        value = getattr(self, name)
+        return DEFAULT_RUN[self.env][name] if value is None else value
 
     def trainer_config(self) -> TrainerConfig:
         """The trainer config: env defaults, then overrides, then AIRL's zero shaping weights."""
@@ -127,10 +139,30 @@ class RunConfig:
 
 
 #: Trainer defaults per env. PointLift's are tuned so that `phirl train --env pointlift` reaches >= 80%
-#: success at 30k steps (tests/test_learning.py).
+#: success at 30k steps from 25 demos (tests/test_learning.py): one discriminator step and eight shaping
+#: steps (at a higher learning rate) every 100 env steps.
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
-    "pointlift": {"hidden": (64, 64), "disc_lr": 3e-4, "shape_lr": 3e-4, "disc_batch_size": 256, "n_disc": 1},
-    "lift": {"hidden": (256, 256), "disc_lr": 3e-4, "shape_lr": 3e-4, "disc_batch_size": 256, "n_disc": 1},
+    "pointlift": {
+        "hidden": (64, 64),
+        "disc_lr": 3e-4,
+        "shape_lr": 1e-3,
+        "disc_batch_size": 256,
+        "n_disc": 1,
+        "n_shape": 8,
+    },
+    "lift": {
+        "hidden": (256, 256),
+        "disc_lr": 3e-4,
+        "shape_lr": 1e-3,
+        "disc_batch_size": 256,
+        "n_disc": 1,
+        "n_shape": 8,
+    },
+}
+#: Loop defaults per env (RunConfig fields left at None).
+DEFAULT_RUN: dict[str, dict[str, Any]] = {
+    "pointlift": {"update_every": 100, "policy_window": 1000, "select_every": 2000},
+    "lift": {"update_every": 100, "policy_window": 5000, "select_every": 50_000},
 }
 #: SB3 defaults per env and algorithm.
 DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
@@ -223,7 +255,9 @@ def _write_bytes(path: Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def save_checkpoint(run_dir: Path, model: BaseAlgorithm, trainer: Trainer, callback: PHIRLCallback) -> Path:
+def save_checkpoint(
+    run_dir: Path, model: BaseAlgorithm, trainer: Trainer, callback: PHIRLCallback, select: Any = None
+) -> Path:
     """Write a complete checkpoint into a new folder, then point ``checkpoint.json`` at it."""
     steps = model.num_timesteps
     folder = run_dir / f"checkpoint-{steps}"
@@ -240,10 +274,12 @@ def save_checkpoint(run_dir: Path, model: BaseAlgorithm, trainer: Trainer, callb
     state = {
         "num_timesteps": steps,
         "rng": _rng_states(),
+        "action_space_rng": model.action_space.np_random.bit_generator.state,
         "envs": _env_snapshot(venv.venv),
         "wrapper_last_obs": venv._last_obs,
         "callback": callback.state(),
         "expert_rows": callback.expert_rows,
+        "select_best": None if select is None else select.best,
     }
     _write_bytes(folder / "state.pkl", pickle.dumps(state))
     pointer = run_dir / CHECKPOINT_POINTER
@@ -257,9 +293,17 @@ def save_checkpoint(run_dir: Path, model: BaseAlgorithm, trainer: Trainer, callb
 class CheckpointCallback(BaseCallback):
     """Saves a checkpoint at the first rollout boundary after every ``every`` env steps."""
 
-    def __init__(self, run_dir: Path, every: int, trainer: Trainer, phirl: PHIRLCallback) -> None:
+    def __init__(
+        self, run_dir: Path, every: int, trainer: Trainer, phirl: PHIRLCallback, select: Any = None
+    ) -> None:
         super().__init__()
-        self.run_dir, self.every, self.trainer, self.phirl = run_dir, every, trainer, phirl
+        self.run_dir, self.every, self.trainer, self.phirl, self.select = (
+            run_dir,
+            every,
+            trainer,
+            phirl,
+            select,
+        )
         self.next_at = every
 
     def _init_callback(self) -> None:
@@ -267,8 +311,45 @@ class CheckpointCallback(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         if self.num_timesteps >= self.next_at:
-            save_checkpoint(self.run_dir, self.model, self.trainer, self.phirl)
+            save_checkpoint(self.run_dir, self.model, self.trainer, self.phirl, self.select)
             self.next_at = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class SelectBestCallback(BaseCallback):
+    """Keeps the policy with the best success rate (then env reward) under periodic evaluation."""
+
+    def __init__(self, config: RunConfig, run_dir: Path) -> None:
+        super().__init__()
+        self.config, self.run_dir = config, run_dir
+        self.best: tuple[float, float] | None = None
+        self.every = config.setting("select_every")
+        self.next_at = self.every
+        self.env = gym.make(
+            ENV_IDS[config.env], **({} if config.horizon is None else {"horizon": config.horizon})
+        )
+
+    def _init_callback(self) -> None:
+        self.next_at = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps < self.next_at:
+            return
+        self.next_at = (self.num_timesteps // self.every + 1) * self.every
+        from phirl_gym.evaluate import evaluate_policy
+
+        result = evaluate_policy(
+            self.model, self.env, self.config.select_episodes, seed=self.config.seed + 10_000
+        )
+        score = (result["success_rate"], result["env_reward_mean"])
+        self.logger.record("phirl/select_success_rate", result["success_rate"])
+        if self.best is None or score > self.best:
+            self.best = score
+            buffer = io.BytesIO()
+            self.model.save(buffer)
+            _write_bytes(self.run_dir / "policy_best.zip", buffer.getvalue())
 
     def _on_step(self) -> bool:
         return True
@@ -381,8 +462,8 @@ def train(
     phirl = PHIRLCallback(
         trainer,
         expert,
-        update_every=config.update_every,
-        policy_window=config.policy_window,
+        update_every=config.setting("update_every"),
+        policy_window=config.setting("policy_window"),
         normalize_reward=config.normalize_reward,
         seed=config.seed,
     )
@@ -405,10 +486,16 @@ def train(
         phirl.load_state(state["callback"])
         phirl.expert_rows = state["expert_rows"]
         _set_rng_states(state["rng"])
+        model.action_space.np_random.bit_generator.state = state["action_space_rng"]
 
+    select = SelectBestCallback(config, run_dir) if config.setting("select_every") > 0 else None
+    if select is not None and checkpoint is not None:
+        select.best = None if state["select_best"] is None else tuple(state["select_best"])
     callbacks: list[BaseCallback] = [phirl, RichProgressCallback(config.timesteps, phirl, enabled=progress)]
+    if select is not None:
+        callbacks.append(select)
     if config.checkpoint_every > 0:
-        callbacks.append(CheckpointCallback(run_dir, config.checkpoint_every, trainer, phirl))
+        callbacks.append(CheckpointCallback(run_dir, config.checkpoint_every, trainer, phirl, select))
     remaining = config.timesteps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
@@ -417,7 +504,11 @@ def train(
     trainer.save(run_dir / "trainer.safetensors")
     buffer = io.BytesIO()
     model.save(buffer)
-    _write_bytes(run_dir / "policy.zip", buffer.getvalue())
+    if select is not None and (run_dir / "policy_best.zip").exists():
+        _write_bytes(run_dir / "policy_last.zip", buffer.getvalue())
+        os.replace(run_dir / "policy_best.zip", run_dir / "policy.zip")
+    else:
+        _write_bytes(run_dir / "policy.zip", buffer.getvalue())
     write_metrics(run_dir / "metrics.csv", phirl.history)
     venv.close()
     return run_dir
