@@ -140,7 +140,7 @@ class RunConfig:
 
 #: Trainer defaults per env. PointLift's are tuned so that `phirl train --env pointlift` reaches >= 80%
 #: success at 30k steps from 25 demos (tests/test_learning.py): one discriminator step and eight shaping
-#: steps (at a higher learning rate) every 100 env steps.
+#: steps (at a higher learning rate) every 50 env steps.
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -161,7 +161,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
 }
 #: Loop defaults per env (RunConfig fields left at None).
 DEFAULT_RUN: dict[str, dict[str, Any]] = {
-    "pointlift": {"update_every": 100, "policy_window": 1000, "select_every": 2000},
+    "pointlift": {"update_every": 50, "policy_window": 1000, "select_every": 2000},
     "lift": {"update_every": 100, "policy_window": 5000, "select_every": 50_000},
 }
 #: SB3 defaults per env and algorithm.
