@@ -7,7 +7,6 @@ Without --dataset it collects a small PointLift dataset and annotates 10% of it 
 
 import argparse
 
-import numpy as np
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -34,12 +33,7 @@ def main() -> None:
     venv = make_vec_env("phirl_gym/PointLift-v0", n_envs=4, seed=0)
     obs_keys = venv.get_attr("obs_keys", indices=[0])[0]
     data = read_robomimic(args.dataset, obs_keys=obs_keys)
-    expert = ExpertData(
-        obs=np.concatenate([data.flat_obs(d) for d in data.demos]),
-        actions=np.concatenate([d.actions for d in data.demos]),
-        next_obs=np.concatenate([data.flat_next_obs(d) for d in data.demos]),
-        terminated=np.zeros(sum(d.num_samples for d in data.demos)),
-    )
+    expert = ExpertData.from_dataset(data)  # every demonstration transition
 
     trainer = Trainer(expert.obs.shape[1], TrainerConfig(hidden=(64, 64)), obs_keys=obs_keys)
     trainer.add_annotated_demos(to_annotated_demos(load_annotations(args.annotations), data))

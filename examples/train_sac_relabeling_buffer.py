@@ -34,12 +34,7 @@ def main() -> None:
     venv = make_vec_env("phirl_gym/PointLift-v0", n_envs=1, seed=0)
     obs_keys = venv.get_attr("obs_keys", indices=[0])[0]
     data = read_robomimic(args.dataset, obs_keys=obs_keys)
-    expert = ExpertData(
-        obs=np.concatenate([data.flat_obs(d) for d in data.demos]),
-        actions=np.concatenate([d.actions for d in data.demos]),
-        next_obs=np.concatenate([data.flat_next_obs(d) for d in data.demos]),
-        terminated=np.zeros(sum(d.num_samples for d in data.demos)),
-    )
+    expert = ExpertData.from_dataset(data)  # every demonstration transition
     trainer = Trainer(expert.obs.shape[1], TrainerConfig(hidden=(64, 64)), obs_keys=obs_keys)
     trainer.add_annotated_demos(to_annotated_demos(load_annotations(args.annotations), data))
 

@@ -56,6 +56,17 @@ class ExpertData:
     def __len__(self) -> int:
         return len(self.obs)
 
+    @classmethod
+    def from_dataset(cls, dataset: Any, obs_keys: list[str] | None = None) -> ExpertData:
+        """Every transition of a :class:`~phirl_gym.data.RobomimicDataset`.
+
+        ``terminated`` is 0: the tasks here end only by time limit.
+        """
+        obs = np.concatenate([dataset.flat_obs(d, obs_keys) for d in dataset.demos])
+        next_obs = np.concatenate([dataset.flat_next_obs(d, obs_keys) for d in dataset.demos])
+        actions = np.concatenate([d.actions for d in dataset.demos])
+        return cls(obs, actions, next_obs, np.zeros(len(obs), np.float32))
+
 
 class RunningStd:
     """Running standard deviation of a scalar stream (for reward normalisation)."""

@@ -179,11 +179,7 @@ def load_expert(config: RunConfig) -> tuple[ExpertData, Any, list[str]]:
     obs_keys = list(env.unwrapped.obs_keys)
     env.close()
     dataset = read_robomimic(config.dataset, obs_keys=obs_keys, filter_key=config.filter_key)
-    obs = np.concatenate([dataset.flat_obs(d, obs_keys) for d in dataset.demos])
-    next_obs = np.concatenate([dataset.flat_next_obs(d, obs_keys) for d in dataset.demos])
-    actions = np.concatenate([d.actions for d in dataset.demos])
-    # The tasks end only by time limit, so no demonstration transition is a true termination.
-    return ExpertData(obs, actions, next_obs, np.zeros(len(obs), np.float32)), dataset, obs_keys
+    return ExpertData.from_dataset(dataset, obs_keys), dataset, obs_keys
 
 
 def make_env(config: RunConfig) -> DummyVecEnv:
