@@ -1,0 +1,72 @@
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from phirl_gym.cli import main
+from phirl_gym.evaluate import compare, evaluate_policy, two_proportion_test
+
+
+def fake_eval(rewards, successes):
+    return {
+        "episodes": len(rewards),
+        "success_count": int(sum(successes)),
+        "success_rate": float(np.mean(successes)),
+        "env_reward_mean": float(np.mean(rewards)),
+        "env_reward_std": float(np.std(rewards, ddof=1)),
+        "episode_env_rewards": list(rewards),
+        "episode_successes": list(successes),
+    }
+
+
+def test_compare_uses_welch_and_a_two_proportion_test():
+    rng = np.random.default_rng(0)
+    a = fake_eval(rng.normal(10, 1, 50), [True] * 32 + [False] * 18)
+    b = fake_eval(rng.normal(8, 3, 50), [True] * 5 + [False] * 45)
+    result = compare(a, b)
+    welch = stats.ttest_ind(a["episode_env_rewards"], b["episode_env_rewards"], equal_var=False)
+    assert result["welch_t"] == pytest.approx(welch.statistic)
+    assert result["welch_p"] == pytest.approx(welch.pvalue)
+    # 32/50 against 5/50: pooled p = 0.37, z = 0.54 / sqrt(0.37 * 0.63 * 0.04)
+    assert result["success_z"] == pytest.approx(0.54 / np.sqrt(0.37 * 0.63 * 0.04))
+    assert result["success_p"] < 1e-6
+    assert two_proportion_test(0, 50, 0, 50) == (0.0, 1.0)
+
+
+def test_evaluate_policy_counts_success_at_any_step():
+    import gymnasium as gym
+
+    import phirl_gym  # noqa: F401
+
+    class Lifter:
+        """Goes straight for the block, closes, lifts (a scripted PointLift policy)."""
+
+        def __init__(self, env):
+            self.env = env
+
+        def predict(self, obs, deterministic=True):
+            s = self.env.unwrapped.task_state()
+            if s.grasped:
+                return np.array([0, 0, 1, 1], np.float32), None
+            d = s.object_pos - s.eef_pos
+            grip = 1.0 if np.linalg.norm(d) < 0.05 else -1.0
+            return np.r_[np.clip(d / 0.1, -1, 1), grip].astype(np.float32), None
+
+    env = gym.make("phirl_gym/PointLift-v0")
+    result = evaluate_policy(Lifter(env), env, episodes=5, seed=0, horizon=30)
+    assert result["success_count"] == 5 and result["episode_lengths"] == [30] * 5
+    assert len(result["episode_env_rewards"]) == 5
+
+
+def test_cli_compare_prints_both_runs_and_refuses_unevaluated_runs(tmp_path, capsys):
+    for name, successes in (("a", [True] * 30 + [False] * 20), ("b", [True] * 10 + [False] * 40)):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "eval.json").write_text(json.dumps(fake_eval(np.linspace(0, 10, 50) * len(name), successes)))
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    assert "Welch" in out and "two-proportion" in out and "60%" in out and "20%" in out
+    (tmp_path / "c").mkdir()
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "c")]) == 2
+    assert "no eval.json" in capsys.readouterr().err
