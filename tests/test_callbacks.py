@@ -97,3 +97,27 @@ def test_callback_needs_the_reward_wrapper():
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16)
     with pytest.raises(TypeError, match="PHIRLVecReward"):
         model.learn(16, callback=PHIRLCallback(trainer, expert))
+
+
+def test_metrics_reach_tensorboard(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    venv = make_vec_env("phirl_gym/PointLift-v0", n_envs=1, seed=0)
+    obs_dim = venv.observation_space.shape[0]
+    trainer = Trainer(obs_dim, TrainerConfig.airl(hidden=(16, 16), disc_batch_size=32))
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((64, obs_dim)).astype(np.float32)
+    expert = ExpertData(obs, rng.uniform(-1, 1, (64, 4)), obs, np.zeros(64))
+    model = PPO(
+        "MlpPolicy", PHIRLVecReward(venv, trainer), n_steps=64, batch_size=64, tensorboard_log=str(tmp_path)
+    )
+    model.learn(128, callback=PHIRLCallback(trainer, expert))
+    events = EventAccumulator(str(next(tmp_path.iterdir())))
+    events.Reload()
+    tags = events.Tags()["scalars"]
+    assert {
+        "phirl/disc_loss",
+        "phirl/disc_acc_expert",
+        "phirl/learned_reward_mean",
+        "phirl/env_reward_mean",
+    } <= set(tags)
