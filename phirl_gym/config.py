@@ -11,6 +11,13 @@ from typing import Any
 from phirl_gym.errors import ConfigError
 
 
+def check_fields(cls: type, data: dict[str, Any]) -> None:
+    """Raise ConfigError naming every key of ``data`` that is not a field of the dataclass ``cls``."""
+    unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise ConfigError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}")
+
+
 @dataclass
 class TrainerConfig:
     """Hyper-parameters of :class:`phirl_gym.Trainer` (reward net, optimisers, AIRL and shaping losses).
@@ -81,10 +88,7 @@ class TrainerConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainerConfig:
         """Build from a dict, refusing unknown fields by name."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"unknown TrainerConfig field(s): {', '.join(unknown)}")
+        check_fields(cls, data)
         values = dict(data)
         for key in ("hidden", "adam_betas"):
             if key in values:

@@ -38,7 +38,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from phirl_gym._core import Trainer
 from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
-from phirl_gym.config import TrainerConfig
+from phirl_gym.config import TrainerConfig, check_fields
 from phirl_gym.data import atomic_path, load_annotations, read_robomimic, to_annotated_demos
 from phirl_gym.errors import ConfigError
 from phirl_gym.wrappers import PHIRLVecReward
@@ -131,10 +131,7 @@ class RunConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
         """Build from a dict, refusing unknown fields."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"unknown run config field(s): {', '.join(unknown)}")
+        check_fields(cls, data)
         return cls(**data)
 
 
