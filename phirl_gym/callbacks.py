@@ -187,6 +187,8 @@ class PHIRLCallback(BaseCallback):
         self.successes: collections.deque[float] = collections.deque(maxlen=100)
         self._episode_success: np.ndarray | None = None
         self._last_round_step = 0
+        self.expert_rows = 0
+        """SAC: replay rows at the start of the buffer that hold demonstrations (never policy samples)."""
 
     # ------------------------------------------------------------------------------------ plumbing
 
@@ -250,7 +252,8 @@ class PHIRLCallback(BaseCallback):
     def _on_step(self) -> bool:
         if isinstance(self.model, SAC):
             due = self.num_timesteps - self._last_round_step >= self.update_every
-            if due and self.model.replay_buffer.size() > 0:
+            buffer = self.model.replay_buffer
+            if due and (buffer.full or buffer.pos > self.expert_rows):
                 self._sac_round()
         return True
 
@@ -286,10 +289,10 @@ class PHIRLCallback(BaseCallback):
 
     def _sac_round(self) -> None:
         buffer: PHIRLReplayBuffer = self.model.replay_buffer
-        size = buffer.size()
-        window = min(self.policy_window, size)
         end = buffer.pos  # the next write position: the newest transition is end - 1
-        steps = (np.arange(end - window, end) % buffer.buffer_size).astype(np.int64)
+        # Until the buffer wraps, rows [0, expert_rows) are demonstrations, not policy transitions.
+        start = end - self.policy_window if buffer.full else max(end - self.policy_window, self.expert_rows)
+        steps = (np.arange(start, end) % buffer.buffer_size).astype(np.int64)
         env_idx = np.arange(buffer.n_envs)
         obs = buffer.observations[steps][:, env_idx].reshape(-1, buffer.obs_shape[0])
         next_obs = buffer.next_observations[steps][:, env_idx].reshape(-1, buffer.obs_shape[0])
