@@ -22,6 +22,7 @@ import pickle
 import random
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -349,12 +350,21 @@ class SelectBestCallback(BaseCallback):
 
 
 class RichProgressCallback(BaseCallback):
-    """A rich progress bar with env steps/s and the current success rate."""
+    """A rich progress bar with env steps/s and the current success rate, and/or a ``report`` hook."""
 
-    def __init__(self, total: int, phirl: PHIRLCallback, enabled: bool = True) -> None:
+    def __init__(
+        self,
+        total: int,
+        phirl: PHIRLCallback,
+        enabled: bool = True,
+        report: Callable[[int, float | None], None] | None = None,
+    ) -> None:
         super().__init__()
-        self.total, self.phirl, self.enabled = total, phirl, enabled
+        self.total, self.phirl, self.enabled, self.report = total, phirl, enabled, report
         self.bar: Progress | None = None
+
+    def _success(self) -> float | None:
+        return float(np.mean(self.phirl.successes)) if self.phirl.successes else None
 
     def _on_training_start(self) -> None:
         if not self.enabled:
@@ -375,13 +385,18 @@ class RichProgressCallback(BaseCallback):
         self.start, self.start_steps = time.perf_counter(), self.num_timesteps
 
     def _on_step(self) -> bool:
+        if self.report is not None and self.n_calls % 500 == 0:
+            self.report(self.num_timesteps, self._success())
         if self.bar is not None and self.n_calls % 50 == 0:
             rate = (self.num_timesteps - self.start_steps) / max(time.perf_counter() - self.start, 1e-9)
-            success = f"{np.mean(self.phirl.successes):.0%}" if self.phirl.successes else "-"
-            self.bar.update(self.task, completed=self.num_timesteps, rate=rate, success=success)
+            success = self._success()
+            label = "-" if success is None else f"{success:.0%}"
+            self.bar.update(self.task, completed=self.num_timesteps, rate=rate, success=label)
         return True
 
     def _on_training_end(self) -> None:
+        if self.report is not None:
+            self.report(self.num_timesteps, self._success())
         if self.bar is not None:
             self.bar.update(self.task, completed=self.num_timesteps)
             self.bar.stop()
@@ -400,7 +415,11 @@ def write_metrics(path: Path, history: list[dict[str, float]]) -> None:
 
 
 def train(
-    config: RunConfig, out: str | os.PathLike[str], resume: bool = False, progress: bool = True
+    config: RunConfig,
+    out: str | os.PathLike[str],
+    resume: bool = False,
+    progress: bool = True,
+    report: Callable[[int, float | None], None] | None = None,
 ) -> Path:
     """Run (or resume) a training run and write its outputs under ``out``.
 
@@ -409,6 +428,8 @@ def train(
         out: Run directory.
         resume: Continue from the last checkpoint; the stored config must equal ``config``.
         progress: Show a progress bar.
+        report: Called every 500 env steps with (env steps, recent training success rate or None), e.g.
+            to show the progress of runs in other processes.
 
     Returns:
         The run directory.
@@ -484,7 +505,7 @@ def train(
     select = SelectBestCallback(config, run_dir) if config.setting("select_every") > 0 else None
     if select is not None and checkpoint is not None:
         select.best = None if state["select_best"] is None else tuple(state["select_best"])
-    callbacks: list[BaseCallback] = [phirl, RichProgressCallback(config.timesteps, phirl, enabled=progress)]
+    callbacks: list[BaseCallback] = [phirl, RichProgressCallback(config.timesteps, phirl, progress, report)]
     if select is not None:
         callbacks.append(select)
     if config.checkpoint_every > 0:
