@@ -142,15 +142,19 @@ class RunConfig:
 
 
 #: Trainer defaults per env. PointLift's are tuned so that `phirl train --env pointlift` reaches >= 80%
-#: success at 30k steps from 25 demos (tests/test_learning.py): one discriminator step and eight shaping
-#: steps (at a higher learning rate) every 50 env steps.
+#: success at 30k steps from 25 demos (tests/test_learning.py): eight discriminator steps and eight shaping
+#: steps (at a higher learning rate) every 50 env steps. The shaping alone makes g(s) peak half-way up the
+#: lift (g follows progress *rate*), and a policy hovering there earns the most; the discriminator is what
+#: pushes g down where the policy dwells and the demos do not. Measured (30k steps, best-of-run policy,
+#: 50 episodes): one discriminator step gave PH 0.86 mean success over 7 datasets/seeds but MH 0.00;
+#: eight gave PH 0.82-0.92 on the seeds tried and MH 0.32.
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
         "disc_lr": 3e-4,
         "shape_lr": 1e-3,
         "disc_batch_size": 256,
-        "n_disc": 1,
+        "n_disc": 8,
         "n_shape": 8,
     },
     "lift": {
