@@ -156,18 +156,27 @@ def _train_all(s: DemoSettings, runs: dict[tuple[str, str], Path], console: Cons
         )
         with Progress(*columns, console=console, disable=not console.is_terminal) as bar:
             tasks = {key: bar.add_task(key, total=s.timesteps, state="waiting") for key in futures}
-            while not all(f.done() for f in futures.values()):
+            reported: set[str] = set()
+            while len(reported) < len(futures):
                 for key, task in tasks.items():
                     _show(bar, task, status.get(key), futures[key])
+                    if futures[key].done() and key not in reported:
+                        reported.add(key)
+                        _print_result(bar.console, key, futures[key])
                 time.sleep(0.5)
-            for key, task in tasks.items():
-                _show(bar, task, status.get(key), futures[key])
-        for key, future in futures.items():
-            evaluation = future.result()  # re-raises a worker's error
-            console.print(
-                f"{key}: {evaluation['success_count']}/{evaluation['episodes']} successes, "
-                f"env reward {evaluation['env_reward_mean']:.1f}"
-            )
+        for future in futures.values():
+            future.result()  # re-raises a worker's error
+
+
+def _print_result(console: Console, key: str, future: Future) -> None:
+    if future.exception() is not None:
+        console.print(f"{key}: failed ({future.exception()})")
+        return
+    evaluation = future.result()
+    console.print(
+        f"{key}: {evaluation['success_count']}/{evaluation['episodes']} successes, "
+        f"env reward {evaluation['env_reward_mean']:.1f}"
+    )
 
 
 def _show(bar: Progress, task: TaskID, state: tuple[int, float | None] | None, future: Future) -> None:

@@ -146,8 +146,8 @@ class RunConfig:
 #: steps (at a higher learning rate) every 50 env steps. The shaping alone makes g(s) peak half-way up the
 #: lift (g follows progress *rate*), and a policy hovering there earns the most; the discriminator is what
 #: pushes g down where the policy dwells and the demos do not. Measured (30k steps, best-of-run policy,
-#: 50 episodes): one discriminator step gave PH 0.86 mean success over 7 datasets/seeds but MH 0.00;
-#: eight gave PH 0.82-0.92 on the seeds tried and MH 0.32.
+#: 50 episodes, six 25-demo PH datasets/seeds and one 60-demo MH): one discriminator step gave PH mean
+#: success 0.83 (lowest 0.72) and MH 0.00; eight give PH 0.88 (five of six >= 0.8, lowest 0.72), MH 0.32.
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
