@@ -8,15 +8,6 @@ use crate::error::Result;
 use crate::nn::{Mlp, RunningNorm};
 use crate::{config_err, shape_err, value_err};
 
-/// Batches of at least this many rows are evaluated on two threads by [`RewardNet::shaped`].
-pub const PARALLEL_ROWS: usize = 128;
-
-/// Whether this machine has a second core for [`RewardNet::shaped`] (looked up once).
-fn parallel_capable() -> bool {
-    static CAPABLE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *CAPABLE.get_or_init(|| std::thread::available_parallelism().is_ok_and(|n| n.get() > 1))
-}
-
 /// The trainable tensors: reward MLP `g` and potential MLP `h`. Gradients and Adam moments use the
 /// same type.
 #[derive(Clone, Debug, PartialEq)]
@@ -105,19 +96,10 @@ impl RewardNet {
         self.check_obs("next_obs", next_obs)?;
         check_same_len(obs.nrows(), &[("next_obs", next_obs.nrows()), ("terminated", terminated.len())])?;
         check_finite("terminated", terminated.iter())?;
-        let potential_next = || self.params.potential.forward(&self.normalize(next_obs).view());
         let x = self.normalize(obs);
-        let (g, h, h_next) = if obs.nrows() >= PARALLEL_ROWS && parallel_capable() {
-            // h(s') on a second core while this one computes g(s) and h(s): identical numbers, ~2/3 the time.
-            std::thread::scope(|scope| {
-                let next = scope.spawn(potential_next);
-                let g = self.params.reward.forward(&x.view());
-                let h = self.params.potential.forward(&x.view());
-                (g, h, next.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
-            })
-        } else {
-            (self.params.reward.forward(&x.view()), self.params.potential.forward(&x.view()), potential_next())
-        };
+        let g = self.params.reward.forward(&x.view());
+        let h = self.params.potential.forward(&x.view());
+        let h_next = self.params.potential.forward(&self.normalize(next_obs).view());
         let gamma = self.gamma;
         Ok(ndarray::Zip::from(&g)
             .and(&h)
@@ -196,22 +178,6 @@ mod tests {
         for i in 0..2 {
             assert!((f_done[i] - (g[i] - h[i])).abs() < 1e-6);
             assert!((f_live[i] - (g[i] + 0.9 * h_next[i] - h[i])).abs() < 1e-6);
-        }
-    }
-
-    #[test]
-    fn large_batches_equal_the_sequential_parts_exactly() {
-        let net = RewardNet::new(3, &[16, 16], 0.99, 1, None).expect("valid");
-        let rows = 2 * PARALLEL_ROWS + 1;
-        let obs = Array2::from_shape_fn((rows, 3), |(i, j)| ((i * 3 + j) as f32 * 0.37).sin());
-        let next = obs.mapv(|v| v * 0.9 + 0.05);
-        let terminated = Array1::from_shape_fn(rows, |i| (i % 7 == 0) as u8 as f32);
-        let f = net.shaped(&obs.view(), &next.view(), &terminated.view()).expect("ok");
-        let g = net.reward(&obs.view()).expect("ok");
-        let h = net.potential(&obs.view()).expect("ok");
-        let h_next = net.potential(&next.view()).expect("ok");
-        for i in 0..rows {
-            assert_eq!(f[i], g[i] + 0.99 * (1.0 - terminated[i]) * h_next[i] - h[i], "row {i}");
         }
     }
 
