@@ -60,16 +60,20 @@ def train_args(data, ann, out, method="phirl", timesteps=30000, extra=()):
     ]
 
 
-def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path):
+def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path, capsys):
     data, ann = pointlift_data
-    results = {}
+    rates, seconds = {}, {}
     for method in ("phirl", "airl"):
         start = time.perf_counter()
         phirl(*train_args(data, ann, tmp_path / method, method=method))
-        evaluation = evaluate_run(tmp_path / method, episodes=50, seed=0)
-        results[method] = (evaluation["success_rate"], time.perf_counter() - start)
-    print(f"\nPointLift, 25 demos (10% annotated), SAC 30k steps: {results}")
-    assert results["phirl"][0] >= 0.8
+        rates[method] = evaluate_run(tmp_path / method, episodes=50, seed=0)["success_rate"]
+        seconds[method] = time.perf_counter() - start
+    with capsys.disabled():  # both figures appear in every `make test` log
+        print(
+            "\nPointLift, 25 demos (10% annotated), SAC 30k steps: "
+            + ", ".join(f"{m.upper()} success {rates[m]:.2f} ({seconds[m]:.0f} s)" for m in rates)
+        )
+    assert rates["phirl"] >= 0.8
 
 
 def test_a_killed_run_resumes_to_the_uninterrupted_result(pointlift_data, tmp_path):
