@@ -20,9 +20,8 @@ from scipy import stats
 from stable_baselines3 import PPO, SAC
 
 from phirl_gym.data import atomic_path
+from phirl_gym.data.operators import ENV_IDS
 from phirl_gym.errors import ConfigError
-
-ENV_IDS = {"lift": "phirl_gym/Lift-v0", "pointlift": "phirl_gym/PointLift-v0"}
 
 
 def _run_config(run: Path) -> dict[str, Any]:

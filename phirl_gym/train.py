@@ -41,10 +41,11 @@ from phirl_gym._core import Trainer
 from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
 from phirl_gym.config import TrainerConfig, check_fields
 from phirl_gym.data import atomic_path, load_annotations, read_robomimic, to_annotated_demos
+from phirl_gym.data.operators import ENV_IDS
 from phirl_gym.errors import ConfigError
+from phirl_gym.evaluate import evaluate_policy
 from phirl_gym.wrappers import PHIRLVecReward
 
-ENV_IDS = {"lift": "phirl_gym/Lift-v0", "pointlift": "phirl_gym/PointLift-v0"}
 CHECKPOINT_POINTER = "checkpoint.json"
 
 
@@ -191,10 +192,16 @@ def load_expert(config: RunConfig) -> tuple[ExpertData, Any, list[str]]:
     return ExpertData.from_dataset(dataset, obs_keys), dataset, obs_keys
 
 
+def env_kwargs(config: RunConfig) -> dict[str, Any]:
+    """Keyword arguments of the run's env (its horizon, when the config sets one)."""
+    return {} if config.horizon is None else {"horizon": config.horizon}
+
+
 def make_env(config: RunConfig) -> DummyVecEnv:
     """The vectorised training env (not yet wrapped with the learned reward)."""
-    kwargs = {} if config.horizon is None else {"horizon": config.horizon}
-    return make_vec_env(ENV_IDS[config.env], n_envs=config.n_envs, seed=config.seed, env_kwargs=kwargs)
+    return make_vec_env(
+        ENV_IDS[config.env], n_envs=config.n_envs, seed=config.seed, env_kwargs=env_kwargs(config)
+    )
 
 
 def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
@@ -261,7 +268,11 @@ def _write_bytes(path: Path, data: bytes) -> None:
 
 
 def save_checkpoint(
-    run_dir: Path, model: BaseAlgorithm, trainer: Trainer, callback: PHIRLCallback, select: Any = None
+    run_dir: Path,
+    model: BaseAlgorithm,
+    trainer: Trainer,
+    callback: PHIRLCallback,
+    select: SelectBestCallback | None = None,
 ) -> Path:
     """Write a complete checkpoint into a new folder, then point ``checkpoint.json`` at it."""
     steps = model.num_timesteps
@@ -295,20 +306,12 @@ def save_checkpoint(
     return folder
 
 
-class CheckpointCallback(BaseCallback):
-    """Saves a checkpoint at the first rollout boundary after every ``every`` env steps."""
+class _PeriodicCallback(BaseCallback):
+    """Calls :meth:`_run` at the first rollout boundary after every ``every`` env steps (resume-safe)."""
 
-    def __init__(
-        self, run_dir: Path, every: int, trainer: Trainer, phirl: PHIRLCallback, select: Any = None
-    ) -> None:
+    def __init__(self, every: int) -> None:
         super().__init__()
-        self.run_dir, self.every, self.trainer, self.phirl, self.select = (
-            run_dir,
-            every,
-            trainer,
-            phirl,
-            select,
-        )
+        self.every = every
         self.next_at = every
 
     def _init_callback(self) -> None:
@@ -316,35 +319,44 @@ class CheckpointCallback(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         if self.num_timesteps >= self.next_at:
-            save_checkpoint(self.run_dir, self.model, self.trainer, self.phirl, self.select)
             self.next_at = (self.num_timesteps // self.every + 1) * self.every
+            self._run()
+
+    def _run(self) -> None:
+        raise NotImplementedError
 
     def _on_step(self) -> bool:
         return True
 
 
-class SelectBestCallback(BaseCallback):
+class CheckpointCallback(_PeriodicCallback):
+    """Saves a checkpoint at the first rollout boundary after every ``every`` env steps."""
+
+    def __init__(
+        self,
+        run_dir: Path,
+        every: int,
+        trainer: Trainer,
+        phirl: PHIRLCallback,
+        select: SelectBestCallback | None = None,
+    ) -> None:
+        super().__init__(every)
+        self.run_dir, self.trainer, self.phirl, self.select = run_dir, trainer, phirl, select
+
+    def _run(self) -> None:
+        save_checkpoint(self.run_dir, self.model, self.trainer, self.phirl, self.select)
+
+
+class SelectBestCallback(_PeriodicCallback):
     """Keeps the policy with the best success rate (then env reward) under periodic evaluation."""
 
     def __init__(self, config: RunConfig, run_dir: Path) -> None:
-        super().__init__()
+        super().__init__(config.setting("select_every"))
         self.config, self.run_dir = config, run_dir
         self.best: tuple[float, float] | None = None
-        self.every = config.setting("select_every")
-        self.next_at = self.every
-        self.env = gym.make(
-            ENV_IDS[config.env], **({} if config.horizon is None else {"horizon": config.horizon})
-        )
+        self.env = gym.make(ENV_IDS[config.env], **env_kwargs(config))
 
-    def _init_callback(self) -> None:
-        self.next_at = (self.num_timesteps // self.every + 1) * self.every
-
-    def _on_rollout_start(self) -> None:
-        if self.num_timesteps < self.next_at:
-            return
-        self.next_at = (self.num_timesteps // self.every + 1) * self.every
-        from phirl_gym.evaluate import evaluate_policy
-
+    def _run(self) -> None:
         result = evaluate_policy(
             self.model, self.env, self.config.setting("select_episodes"), seed=self.config.seed + 10_000
         )
@@ -355,9 +367,6 @@ class SelectBestCallback(BaseCallback):
             buffer = io.BytesIO()
             self.model.save(buffer)
             _write_bytes(self.run_dir / "policy_best.zip", buffer.getvalue())
-
-    def _on_step(self) -> bool:
-        return True
 
 
 class RichProgressCallback(BaseCallback):
