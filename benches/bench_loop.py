@@ -3,9 +3,13 @@
 For PPO and for SAC: env steps per second of training with the env reward, against the same training
 (same algorithm, seed and budget) with the PHIRL VecEnv wrapper, the callback (one round per rollout for
 PPO, every ``update_every`` steps for SAC) and, for SAC, the relabelling replay buffer. The reward net is
-the default (256, 256). The two runs alternate ``--repeats`` times and medians are compared.
+the default (256, 256). Each repeat uses its own seed for both runs of its pair, alternating them; the
+overhead is the median of the pairs' ratios. Speeds are per CPU second of this process (``process_time``),
+so other load on the machine does not count; ``--wall`` uses wall time instead. Different seeds matter:
+once the rewards differ the two runs' trajectories differ, and robosuite's cost per step depends on
+contacts, so one seed's pair carries a bias that repeating it cannot average out.
 
-Usage: python benches/bench_loop.py [--json] [--ppo-steps N] [--sac-steps N] [--repeats R]
+Usage: python benches/bench_loop.py [--json] [--ppo-steps N] [--sac-steps N] [--repeats R] [--wall]
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import argparse
 import json
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 import torch
@@ -38,8 +43,8 @@ def synthetic_expert(obs_dim: int, rng: np.random.Generator) -> tuple[ExpertData
     return expert, demos
 
 
-def run(algo: str, steps: int, with_phirl: bool, seed: int = 0) -> float:
-    """Env steps per second of one training run."""
+def run(algo: str, steps: int, with_phirl: bool, seed: int = 0, wall: bool = False) -> float:
+    """Env steps per (CPU or wall) second of one training run."""
     venv = make_vec_env(ENV, n_envs=1, seed=seed)
     kwargs: dict = {"seed": seed}
     if algo == "ppo":
@@ -56,9 +61,10 @@ def run(algo: str, steps: int, with_phirl: bool, seed: int = 0) -> float:
         if algo == "sac":
             kwargs["replay_buffer_class"] = PHIRLReplayBuffer
     model = (PPO if algo == "ppo" else SAC)("MlpPolicy", venv, **kwargs)
-    start = time.perf_counter()
+    clock = time.perf_counter if wall else time.process_time
+    start = clock()
     model.learn(steps, callback=callback)
-    elapsed = time.perf_counter() - start
+    elapsed = clock() - start
     venv.close()
     return steps / elapsed
 
@@ -70,19 +76,21 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--ppo-steps", type=int, default=2048)
     parser.add_argument("--sac-steps", type=int, default=1200)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3, help="pairs of runs, seeds 0..R-1")
+    parser.add_argument("--wall", action="store_true", help="wall-clock instead of CPU time")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    result: dict[str, float] = {}
+    result: dict[str, Any] = {}
     for algo, steps in (("ppo", args.ppo_steps), ("sac", args.sac_steps)):
         base, phirl = [], []
-        for _ in range(args.repeats):
-            base.append(run(algo, steps, with_phirl=False))
-            phirl.append(run(algo, steps, with_phirl=True))
-        b, p = statistics.median(base), statistics.median(phirl)
-        result[f"steps_per_s_{algo}_env_reward"] = b
-        result[f"steps_per_s_{algo}_phirl"] = p
-        result[f"overhead_{algo}"] = b / p - 1.0
+        for seed in range(args.repeats):
+            base.append(run(algo, steps, with_phirl=False, seed=seed, wall=args.wall))
+            phirl.append(run(algo, steps, with_phirl=True, seed=seed, wall=args.wall))
+        result[f"steps_per_s_{algo}_env_reward"] = statistics.median(base)
+        result[f"steps_per_s_{algo}_phirl"] = statistics.median(phirl)
+        overheads = [b / p - 1.0 for b, p in zip(base, phirl, strict=True)]
+        result[f"overhead_{algo}"] = statistics.median(overheads)
+        result[f"overhead_{algo}_per_seed"] = overheads
     if args.json:
         print(json.dumps(result))
         return
@@ -92,7 +100,9 @@ def main() -> None:
         phirl = result[f"steps_per_s_{algo}_phirl"]
         print(
             f"{algo.upper()}: env reward {base:.1f} steps/s, PHIRL {phirl:.1f} steps/s, "
-            f"overhead {overhead:+.1%}"
+            f"overhead {overhead:+.1%} (per seed: "
+            + ", ".join(f"{o:+.1%}" for o in result[f"overhead_{algo}_per_seed"])
+            + ")"
         )
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,46 +33,63 @@ def _run_config(run: Path) -> dict[str, Any]:
 
 
 def evaluate_policy(
-    policy: Any, env: gym.Env, episodes: int = 50, seed: int = 0, horizon: int | None = None
+    policy: Any,
+    env: gym.Env | Sequence[gym.Env],
+    episodes: int = 50,
+    seed: int = 0,
+    horizon: int | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes; success = ``info["is_success"]`` at any step.
 
     Args:
         policy: Anything with SB3's ``predict(obs, deterministic=True)``.
-        env: The environment (its own horizon truncates episodes unless ``horizon`` is given).
+        env: The environment (its own horizon truncates episodes unless ``horizon`` is given), or several
+            copies of it: then they run in lockstep, one batched ``predict`` per step, env ``i`` playing
+            episodes ``i, i + n, ...`` (a different but equally fixed set of episodes than one env gives).
         episodes: Number of episodes.
-        seed: The first reset is seeded with it (later resets continue the generator).
+        seed: The first reset (of env ``i``: ``seed + i``) is seeded with it; later resets continue the
+            generator.
         horizon: Maximum steps per episode.
 
     Returns:
         Success count and rate, mean and std env reward, and the per-episode values.
     """
-    rewards, successes, lengths = [], [], []
-    obs, _ = env.reset(seed=seed)
-    for _ in range(episodes):
-        total, success, steps = 0.0, False, 0
-        while True:
-            action, _ = policy.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(info.get("env_reward", reward))
-            success |= bool(info.get("is_success", False))
-            steps += 1
-            if terminated or truncated or (horizon is not None and steps >= horizon):
-                break
-        rewards.append(total)
-        successes.append(success)
-        lengths.append(steps)
-        obs, _ = env.reset()
+    envs = [env] if isinstance(env, gym.Env) else list(env)
+    batched = not isinstance(env, gym.Env)
+    rewards = np.zeros(episodes)
+    successes = np.zeros(episodes, dtype=bool)
+    lengths = np.zeros(episodes, dtype=int)
+    observations = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
+    for first in range(0, episodes, len(envs)):
+        wave = range(first, min(first + len(envs), episodes))
+        active = list(range(len(wave)))
+        while active:
+            if batched:
+                actions, _ = policy.predict(np.stack([observations[i] for i in active]), deterministic=True)
+            else:
+                actions = [policy.predict(observations[0], deterministic=True)[0]]
+            still_active = []
+            for i, action in zip(active, actions, strict=True):
+                episode = wave[i]
+                observations[i], reward, terminated, truncated, info = envs[i].step(action)
+                rewards[episode] += float(info.get("env_reward", reward))
+                successes[episode] |= bool(info.get("is_success", False))
+                lengths[episode] += 1
+                if terminated or truncated or (horizon is not None and lengths[episode] >= horizon):
+                    observations[i] = envs[i].reset()[0]
+                else:
+                    still_active.append(i)
+            active = still_active
     return {
         "episodes": episodes,
         "seed": seed,
-        "success_count": int(sum(successes)),
-        "success_rate": float(np.mean(successes)),
-        "env_reward_mean": float(np.mean(rewards)),
+        "success_count": int(successes.sum()),
+        "success_rate": float(successes.mean()),
+        "env_reward_mean": float(rewards.mean()),
         "env_reward_std": float(np.std(rewards, ddof=1)) if episodes > 1 else 0.0,
-        "episode_env_rewards": rewards,
-        "episode_successes": successes,
-        "episode_lengths": lengths,
+        "episode_env_rewards": rewards.tolist(),
+        "episode_successes": successes.tolist(),
+        "episode_lengths": lengths.tolist(),
     }
 
 

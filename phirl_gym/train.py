@@ -174,11 +174,18 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
     "pointlift": {"update_every": 50, "policy_window": 1000, "select_every": 1000, "select_episodes": 20},
     "lift": {"update_every": 100, "policy_window": 5000, "select_every": 50_000, "select_episodes": 10},
 }
-#: SB3 defaults per env and algorithm.
+#: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
+#: instead of a few per tensor): ~10% faster PointLift SAC steps here (4.6 against 5.2 ms).
 DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
-    ("pointlift", "sac"): {"learning_starts": 1000, "policy_kwargs": {"net_arch": [64, 64]}},
+    ("pointlift", "sac"): {
+        "learning_starts": 1000,
+        "policy_kwargs": {"net_arch": [64, 64], "optimizer_kwargs": {"fused": True}},
+    },
     ("pointlift", "ppo"): {"n_steps": 1024, "batch_size": 256, "policy_kwargs": {"net_arch": [64, 64]}},
-    ("lift", "sac"): {"learning_starts": 1000, "policy_kwargs": {"net_arch": [256, 256]}},
+    ("lift", "sac"): {
+        "learning_starts": 1000,
+        "policy_kwargs": {"net_arch": [256, 256], "optimizer_kwargs": {"fused": True}},
+    },
     ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
 }
 
@@ -354,12 +361,13 @@ class SelectBestCallback(_PeriodicCallback):
         super().__init__(config.setting("select_every"))
         self.config, self.run_dir = config, run_dir
         self.best: tuple[float, float] | None = None
-        self.env = gym.make(ENV_IDS[config.env], **env_kwargs(config))
+        self.episodes = config.setting("select_episodes")
+        # PointLift envs are cheap: all episodes at once, one batched predict per step (robosuite: one env)
+        n_envs = self.episodes if config.env == "pointlift" else 1
+        self.envs = [gym.make(ENV_IDS[config.env], **env_kwargs(config)) for _ in range(n_envs)]
 
     def _run(self) -> None:
-        result = evaluate_policy(
-            self.model, self.env, self.config.setting("select_episodes"), seed=self.config.seed + 10_000
-        )
+        result = evaluate_policy(self.model, self.envs, self.episodes, seed=self.config.seed + 10_000)
         score = (result["success_rate"], result["env_reward_mean"])
         self.logger.record("phirl/select_success_rate", result["success_rate"])
         if self.best is None or score > self.best:
@@ -367,6 +375,10 @@ class SelectBestCallback(_PeriodicCallback):
             buffer = io.BytesIO()
             self.model.save(buffer)
             _write_bytes(self.run_dir / "policy_best.zip", buffer.getvalue())
+
+    def _on_training_end(self) -> None:
+        for env in self.envs:
+            env.close()
 
 
 class RichProgressCallback(BaseCallback):

@@ -59,6 +59,32 @@ def test_evaluate_policy_counts_success_at_any_step():
     assert len(result["episode_env_rewards"]) == 5
 
 
+def test_evaluate_policy_on_several_envs_plays_each_envs_episodes_in_lockstep():
+    import gymnasium as gym
+
+    import phirl_gym  # noqa: F401
+
+    weights = np.random.default_rng(0).normal(size=(11, 4))
+    calls = []
+
+    class Linear:
+        def predict(self, obs, deterministic=True):
+            calls.append(obs.shape)
+            return np.tanh(obs @ weights).astype(np.float32), None
+
+    horizons = (10, 20, 30)
+    envs = [gym.make("phirl_gym/PointLift-v0", horizon=h) for h in horizons]
+    result = evaluate_policy(Linear(), envs, episodes=5, seed=3)
+    # env i plays episodes i and i + 3, first reset seeded with 3 + i; one predict per lockstep step
+    assert result["episode_lengths"] == [10, 20, 30, 10, 20]
+    assert [calls.count((n, 11)) for n in (3, 2, 1)] == [10, 10 + 10, 10 + 10]
+    for i, h in enumerate(horizons):
+        env = gym.make("phirl_gym/PointLift-v0", horizon=h)
+        alone = evaluate_policy(Linear(), env, episodes=2, seed=3 + i)
+        mine = result["episode_env_rewards"][i::3]
+        np.testing.assert_allclose(mine, alone["episode_env_rewards"][: len(mine)], rtol=1e-6)
+
+
 def test_cli_compare_prints_both_runs_and_refuses_unevaluated_runs(tmp_path, capsys):
     for name, successes in (("a", [True] * 30 + [False] * 20), ("b", [True] * 10 + [False] * 40)):
         run = tmp_path / name
