@@ -129,12 +129,17 @@ class Trainer:
         """A copy of the config the trainer was built with."""
     @property
     def n_annotated(self) -> int:
-        """Number of annotated demos held."""
+        """Number of annotated demos held (the dataset's and the online ones)."""
     @property
     def n_rounds(self) -> int:
         """Rounds run so far."""
-    def add_annotated_demos(self, demos: Sequence[AnnotatedDemo]) -> None:
-        """Hand annotated demos to the trainer (kept in Rust; may be called again to add more)."""
+    def add_annotated_demos(self, demos: Sequence[AnnotatedDemo], online: bool = False) -> None:
+        """Hand annotated demos to the trainer (kept in Rust; may be called again to add more).
+
+        ``online=True`` marks annotated policy rollouts (PHIRL's online step): a sampled shaping step takes
+        at most half of its ``demos_per_step`` demos from them (the dataset's demos get the odd one and are
+        topped up by online ones when too few), so the dataset's demos keep their weight.
+        """
     def train_round(self, expert: Transitions, policy: Transitions) -> dict[str, float]:
         """One round of discriminator steps then shaping steps.
 

@@ -62,8 +62,9 @@ def _train(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "n_envs": args.n_envs,
     }
-    if args.checkpoint_every is not None:
-        given["checkpoint_every"] = args.checkpoint_every
+    for name in ("checkpoint_every", "online_every"):
+        if getattr(args, name) is not None:
+            given[name] = getattr(args, name)
     config = RunConfig.from_dict({**overrides, **given})
     run = train(config, args.out, resume=args.resume, progress=not args.no_progress)
     print(f"wrote {run}: reward.safetensors, trainer.safetensors, policy.zip, metrics.csv, config.json")
@@ -176,6 +177,13 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--n-envs", type=int, default=1)
     train.add_argument("--config", metavar="FILE.json", help="run config fields (trainer, algo_kwargs, ...)")
     train.add_argument("--checkpoint-every", type=int, default=None, metavar="N", help="env steps")
+    train.add_argument(
+        "--online-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help="annotate policy rollouts every N env steps (PHIRL's online step; 0: off)",
+    )
     train.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(handler=_train)

@@ -37,10 +37,12 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from phirl_gym._core import Trainer
+from phirl_gym._core import AnnotatedDemo, Trainer
 from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
 from phirl_gym.config import TrainerConfig, check_fields
 from phirl_gym.data import atomic_path, load_annotations, read_robomimic, to_annotated_demos
+from phirl_gym.data.annotate import equal_boundaries
+from phirl_gym.data.annotators import annotate_demo, default_annotators
 from phirl_gym.data.operators import ENV_IDS
 from phirl_gym.errors import ConfigError
 from phirl_gym.evaluate import evaluate_policy
@@ -99,6 +101,12 @@ class RunConfig:
     the paper picks its best models; 0 keeps the last policy (default per env)."""
     select_episodes: int | None = None
     """Episodes of each selection evaluation (default per env)."""
+    online_every: int | None = None
+    """PHIRL's optional online step (Algorithm 1, line 10): every this many env steps the policy plays
+    ``online_rollouts`` episodes in a separate env, simulated annotators label them from the env's oracle
+    progress, and they join the annotated demos; 0: off (default per env; method phirl only)."""
+    online_rollouts: int = 1
+    """Episodes annotated at each online step."""
 
     def setting(self, name: str) -> Any:
         """A field's value, or the env's default (DEFAULT_RUN) when the field is None."""
@@ -120,7 +128,14 @@ class RunConfig:
                 raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
         if self.timesteps <= 0 or self.n_envs <= 0:
             raise ConfigError("timesteps and n_envs must be positive")
-        lowest = {"update_every": 1, "policy_window": 1, "select_every": 0, "select_episodes": 1}
+        lowest = {
+            "update_every": 1,
+            "policy_window": 1,
+            "select_every": 0,
+            "select_episodes": 1,
+            "online_every": 0,
+            "online_rollouts": 1,
+        }
         for name, low in lowest.items():
             value = self.setting(name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
@@ -129,6 +144,8 @@ class RunConfig:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:
             raise ConfigError("method phirl needs progress annotations (--annotations)")
+        if self.method == "airl" and self.online_every:
+            raise ConfigError("online_every: the online step annotates for PHIRL's shaping; AIRL has none")
         self.trainer_config()
 
     def to_json(self) -> str:
@@ -168,12 +185,27 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     },
 }
 #: Loop defaults per env (RunConfig fields left at None). PointLift's training success rises and collapses
-#: as the learned reward moves, so its runs evaluate the policy every 1000 steps (20 episodes, ~0.2 s) and
-#: keep the best: measured on seven PH datasets/seeds this lifted the mean success from 0.80 to 0.86.
+#: as the learned reward moves, so its runs evaluate the policy every 1000 steps (20 episodes in lockstep,
+#: ~0.03 s) and keep the best: measured on seven PH datasets/seeds this lifted the mean success from 0.80
+#: to 0.86.
 DEFAULT_RUN: dict[str, dict[str, Any]] = {
-    "pointlift": {"update_every": 50, "policy_window": 1000, "select_every": 1000, "select_episodes": 20},
-    "lift": {"update_every": 100, "policy_window": 5000, "select_every": 50_000, "select_episodes": 10},
+    "pointlift": {
+        "update_every": 50,
+        "policy_window": 1000,
+        "select_every": 1000,
+        "select_episodes": 20,
+        "online_every": 0,
+    },
+    "lift": {
+        "update_every": 100,
+        "policy_window": 5000,
+        "select_every": 50_000,
+        "select_episodes": 10,
+        "online_every": 0,
+    },
 }
+#: Segments per online-annotated rollout (as ``phirl annotate``'s default).
+ONLINE_SEGMENTS = 10
 #: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
 #: instead of a few per tensor): ~10% faster PointLift SAC steps here (4.6 against 5.2 ms).
 DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
@@ -279,9 +311,12 @@ def save_checkpoint(
     model: BaseAlgorithm,
     trainer: Trainer,
     callback: PHIRLCallback,
-    select: SelectBestCallback | None = None,
+    stateful: dict[str, Any] | None = None,
 ) -> Path:
-    """Write a complete checkpoint into a new folder, then point ``checkpoint.json`` at it."""
+    """Write a complete checkpoint into a new folder, then point ``checkpoint.json`` at it.
+
+    ``stateful`` maps names to further callbacks whose ``state()`` the checkpoint keeps.
+    """
     steps = model.num_timesteps
     folder = run_dir / f"checkpoint-{steps}"
     if folder.exists():
@@ -302,7 +337,7 @@ def save_checkpoint(
         "wrapper_last_obs": venv._last_obs,
         "callback": callback.state(),
         "expert_rows": callback.expert_rows,
-        "select_best": None if select is None else select.best,
+        "callbacks": {name: cb.state() for name, cb in (stateful or {}).items()},
     }
     _write_bytes(folder / "state.pkl", pickle.dumps(state))
     pointer = run_dir / CHECKPOINT_POINTER
@@ -345,13 +380,13 @@ class CheckpointCallback(_PeriodicCallback):
         every: int,
         trainer: Trainer,
         phirl: PHIRLCallback,
-        select: SelectBestCallback | None = None,
+        stateful: dict[str, Any],
     ) -> None:
         super().__init__(every)
-        self.run_dir, self.trainer, self.phirl, self.select = run_dir, trainer, phirl, select
+        self.run_dir, self.trainer, self.phirl, self.stateful = run_dir, trainer, phirl, stateful
 
     def _run(self) -> None:
-        save_checkpoint(self.run_dir, self.model, self.trainer, self.phirl, self.select)
+        save_checkpoint(self.run_dir, self.model, self.trainer, self.phirl, self.stateful)
 
 
 class SelectBestCallback(_PeriodicCallback):
@@ -376,9 +411,75 @@ class SelectBestCallback(_PeriodicCallback):
             self.model.save(buffer)
             _write_bytes(self.run_dir / "policy_best.zip", buffer.getvalue())
 
+    def state(self) -> Any:
+        """The best score so far (for checkpoints)."""
+        return self.best
+
+    def load_state(self, state: Any) -> None:
+        """Restore :meth:`state`."""
+        self.best = None if state is None else tuple(state)
+
     def _on_training_end(self) -> None:
         for env in self.envs:
             env.close()
+
+
+class OnlineAnnotationCallback(_PeriodicCallback):
+    """PHIRL's optional online step: annotate the policy's own rollouts and add them to the annotated demos.
+
+    Every ``online_every`` env steps the current policy (sampling, as in training) plays ``online_rollouts``
+    episodes in a separate env; the simulated annotators of ``phirl annotate`` label their equal-segment
+    boundaries from the env's oracle progress, and the rollouts join the trainer's annotated demos (as
+    online demos: they fill at most half of each shaping step's demos). Later shaping steps then see the
+    policy's own failures, e.g. segments spent holding the block without lifting it earn no progress, and a
+    failed rollout must earn less than the successful demos (eq. 8).
+    """
+
+    def __init__(self, config: RunConfig, trainer: Trainer) -> None:
+        super().__init__(config.setting("online_every"))
+        self.trainer, self.rollouts = trainer, config.online_rollouts
+        self.env = gym.make(ENV_IDS[config.env], **env_kwargs(config))
+        self.annotators = default_annotators(3, seed=config.seed + 20_000)
+        self.rng = np.random.default_rng(config.seed + 20_000)
+        self.demos: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def _run(self) -> None:
+        new = [self._annotated_rollout() for _ in range(self.rollouts)]
+        self._add(new)
+        self.logger.record("phirl/online_demos", len(self.demos))
+        self.logger.record("phirl/online_final_progress", float(np.mean([d[2][-1] for d in new])))
+
+    def _add(self, demos: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> None:
+        self.trainer.add_annotated_demos([AnnotatedDemo(*d) for d in demos], online=True)
+        self.demos.extend(demos)
+
+    def _annotated_rollout(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(states, boundaries, mean label) of one episode of the current policy."""
+        obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)))
+        states, oracle = [obs], [self.env.unwrapped.progress()]
+        done = False
+        while not done:
+            action, _ = self.model.predict(obs, deterministic=False)
+            obs, _, terminated, truncated, _ = self.env.step(action)
+            states.append(obs)
+            oracle.append(self.env.unwrapped.progress())
+            done = terminated or truncated
+        boundaries = equal_boundaries(len(states) - 1, ONLINE_SEGMENTS)
+        labels = annotate_demo(np.asarray(oracle)[boundaries], self.annotators)
+        return np.asarray(states, np.float32), boundaries, np.mean(list(labels.values()), axis=0)
+
+    def state(self) -> dict[str, Any]:
+        """The rollouts added so far and the generators (for checkpoints)."""
+        return {"demos": self.demos, "annotators": self.annotators, "rng": self.rng.bit_generator.state}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state`, adding its rollouts to the trainer again."""
+        self.annotators = state["annotators"]
+        self.rng.bit_generator.state = state["rng"]
+        self._add(state["demos"])
+
+    def _on_training_end(self) -> None:
+        self.env.close()
 
 
 class RichProgressCallback(BaseCallback):
@@ -534,14 +635,19 @@ def train(
         _set_rng_states(state["rng"])
         model.action_space.np_random.bit_generator.state = state["action_space_rng"]
 
+    stateful: dict[str, Any] = {}
     select = SelectBestCallback(config, run_dir) if config.setting("select_every") > 0 else None
-    if select is not None and checkpoint is not None:
-        select.best = None if state["select_best"] is None else tuple(state["select_best"])
-    callbacks: list[BaseCallback] = [phirl, RichProgressCallback(config.timesteps, phirl, progress, report)]
     if select is not None:
-        callbacks.append(select)
+        stateful["select"] = select
+    if config.method == "phirl" and config.setting("online_every") > 0:
+        stateful["online"] = OnlineAnnotationCallback(config, trainer)
+    if checkpoint is not None:
+        for name, callback in stateful.items():
+            callback.load_state(state["callbacks"][name])
+    callbacks: list[BaseCallback] = [phirl, RichProgressCallback(config.timesteps, phirl, progress, report)]
+    callbacks.extend(stateful.values())
     if config.checkpoint_every > 0:
-        callbacks.append(CheckpointCallback(run_dir, config.checkpoint_every, trainer, phirl, select))
+        callbacks.append(CheckpointCallback(run_dir, config.checkpoint_every, trainer, phirl, stateful))
     remaining = config.timesteps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)

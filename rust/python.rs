@@ -356,7 +356,7 @@ impl Trainer {
 
     #[getter]
     fn n_annotated(&self) -> usize {
-        self.inner.demos.len()
+        self.inner.n_annotated()
     }
 
     #[getter]
@@ -364,8 +364,9 @@ impl Trainer {
         self.inner.n_rounds
     }
 
-    fn add_annotated_demos(&mut self, demos: Vec<PyRef<'_, AnnotatedDemo>>) -> PyResult<()> {
-        self.inner.add_demos(demos.iter().map(|d| d.inner.clone()).collect()).py()
+    #[pyo3(signature = (demos, online = false))]
+    fn add_annotated_demos(&mut self, demos: Vec<PyRef<'_, AnnotatedDemo>>, online: bool) -> PyResult<()> {
+        self.inner.add_demos(demos.iter().map(|d| d.inner.clone()).collect(), online).py()
     }
 
     fn train_round(
@@ -478,7 +479,7 @@ impl Trainer {
             "Trainer(obs_dim={}, rounds={}, annotated_demos={})",
             self.inner.net.obs_dim,
             self.inner.n_rounds,
-            self.inner.demos.len()
+            self.inner.n_annotated()
         )
     }
 }

@@ -222,7 +222,9 @@ pub struct Trainer {
     pub disc_opt: Optimizer,
     pub shape_opt: Optimizer,
     pub rng: ChaCha8Rng,
+    /// Annotated demos: the dataset's first, then `online` ones (policy rollouts annotated during training).
     pub demos: Vec<Demo>,
+    pub online: Vec<Demo>,
     pub n_rounds: u64,
 }
 
@@ -235,10 +237,12 @@ impl Trainer {
         // A stream distinct from the weight initialisation's.
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         rng.set_stream(1);
-        Ok(Trainer { config, net, disc_opt, shape_opt, rng, demos: Vec::new(), n_rounds: 0 })
+        Ok(Trainer { config, net, disc_opt, shape_opt, rng, demos: Vec::new(), online: Vec::new(), n_rounds: 0 })
     }
 
-    pub fn add_demos(&mut self, demos: Vec<Demo>) -> Result<()> {
+    /// Add annotated demos; `online` ones (annotated policy rollouts) fill at most half of each sampled
+    /// shaping step, so however many are added the dataset's demos keep their weight.
+    pub fn add_demos(&mut self, demos: Vec<Demo>, online: bool) -> Result<()> {
         if let Some(d) = demos.iter().find(|d| d.states.ncols() != self.net.obs_dim) {
             return Err(crate::shape_err!(
                 "annotated demo states have width {} but the trainer's obs_dim is {}",
@@ -246,8 +250,27 @@ impl Trainer {
                 self.net.obs_dim
             ));
         }
-        self.demos.extend(demos);
+        if online { &mut self.online } else { &mut self.demos }.extend(demos);
         Ok(())
+    }
+
+    /// All annotated demos: the dataset's, then the online ones.
+    pub fn n_annotated(&self) -> usize {
+        self.demos.len() + self.online.len()
+    }
+
+    /// `demos_per_step` demo indices (into dataset then online demos): half from each kind (the dataset's
+    /// get the odd one), topped up from the other kind when one has too few.
+    fn sample_demos(&mut self) -> Vec<usize> {
+        let (n_data, n_online) = (self.demos.len(), self.online.len());
+        let k = self.config.demos_per_step.min(n_data + n_online);
+        if n_online == 0 {
+            return index::sample(&mut self.rng, n_data, k).into_vec();
+        }
+        let k_data = k.div_ceil(2).min(n_data).max(k.saturating_sub(n_online));
+        let mut out = index::sample(&mut self.rng, n_data, k_data).into_vec();
+        out.extend(index::sample(&mut self.rng, n_online, k - k_data).into_iter().map(|i| n_data + i));
+        out
     }
 
     fn check_batches(&self, expert: &Batch, policy: &Batch) -> Result<()> {
@@ -284,14 +307,18 @@ impl Trainer {
     }
 
     fn demos_at(&self, indices: &[usize]) -> Result<Vec<&Demo>> {
-        if self.demos.is_empty() {
+        if self.n_annotated() == 0 {
             return Err(value_err!("no annotated demos: call add_annotated_demos first"));
         }
         indices
             .iter()
             .map(|&i| {
-                self.demos.get(i).ok_or_else(|| {
-                    value_err!("demo index {i} out of range (the trainer holds {} annotated demos)", self.demos.len())
+                let demo = match i.checked_sub(self.demos.len()) {
+                    None => self.demos.get(i),
+                    Some(j) => self.online.get(j),
+                };
+                demo.ok_or_else(|| {
+                    value_err!("demo index {i} out of range (the trainer holds {} annotated demos)", self.n_annotated())
                 })
             })
             .collect()
@@ -311,11 +338,10 @@ impl Trainer {
         let indices = match indices {
             Some(i) => i,
             None => {
-                if self.demos.is_empty() {
+                if self.n_annotated() == 0 {
                     return Err(value_err!("no annotated demos: call add_annotated_demos first"));
                 }
-                let n = self.config.demos_per_step.min(self.demos.len());
-                sampled = index::sample(&mut self.rng, self.demos.len(), n).into_vec();
+                sampled = self.sample_demos();
                 &sampled
             }
         };
@@ -338,7 +364,7 @@ impl Trainer {
     pub fn train_round(&mut self, expert: &Batch, policy: &Batch) -> Result<Metrics> {
         self.check_batches(expert, policy)?;
         let shaping = self.config.shaping_enabled() && self.config.n_shape > 0;
-        if shaping && self.demos.is_empty() {
+        if shaping && self.n_annotated() == 0 {
             return Err(value_err!("shaping weights are non-zero but no annotated demos were added"));
         }
         let mut metrics = Metrics::new();
@@ -416,7 +442,7 @@ pub mod tests {
                 Demo::new(random_states(11, 3, &mut rng), vec![0, 5, 10], p).expect("valid")
             })
             .collect();
-        t.add_demos(demos).expect("valid");
+        t.add_demos(demos, false).expect("valid");
         t
     }
 
@@ -479,6 +505,35 @@ pub mod tests {
         assert!(t.shaping_step(None).is_err());
         let mut t = trainer_with_demos(5);
         assert!(t.shaping_step(Some(&[9])).is_err());
+    }
+
+    #[test]
+    fn online_demos_fill_at_most_half_of_each_shaping_step() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut t = trainer_with_demos(7); // 4 dataset demos
+        t.config.demos_per_step = 4;
+        // without online demos the sampling is what it always was
+        let mut rng_copy = t.rng.clone();
+        assert_eq!(t.clone().sample_demos(), index::sample(&mut rng_copy, 4, 4).into_vec());
+        let online = (0..10)
+            .map(|_| Demo::new(random_states(11, 3, &mut rng), vec![0, 10], vec![0.0, 5.0]).expect("valid"))
+            .collect();
+        t.add_demos(online, true).expect("valid");
+        assert_eq!(t.n_annotated(), 14);
+        for _ in 0..50 {
+            let idx = t.sample_demos();
+            assert_eq!(idx.len(), 4);
+            assert_eq!(idx.iter().filter(|&&i| i < 4).count(), 2, "{idx:?}");
+            assert!(idx.iter().all(|&i| i < 14));
+        }
+        t.config.demos_per_step = 16; // more than there are: every demo once
+        let mut all = t.sample_demos();
+        all.sort_unstable();
+        assert_eq!(all, (0..14).collect::<Vec<_>>());
+        t.config.demos_per_step = 8; // one dataset demo and many online: the online ones top it up
+        t.demos.truncate(1);
+        assert_eq!(t.sample_demos().iter().filter(|&&i| i < 1).count(), 1);
+        assert!(t.shaping_step(Some(&[0, 1, 10])).is_ok() && t.shaping_step(Some(&[11])).is_err());
     }
 
     #[test]

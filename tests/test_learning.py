@@ -78,7 +78,7 @@ def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path, 
 
 def test_a_killed_run_resumes_to_the_uninterrupted_result(pointlift_data, tmp_path):
     data, ann = pointlift_data
-    extra = ("--checkpoint-every", "2000")
+    extra = ("--checkpoint-every", "2000", "--online-every", "1000")  # the online demos must resume too
     phirl(*train_args(data, ann, tmp_path / "full", timesteps=5000, extra=extra))
 
     killed = tmp_path / "killed"

@@ -4,10 +4,15 @@ import json
 import subprocess
 import sys
 
+import gymnasium as gym
+import numpy as np
 import pytest
+from stable_baselines3 import SAC
+from stable_baselines3.common.logger import configure
 
+from phirl_gym import Trainer, TrainerConfig
 from phirl_gym.errors import ConfigError
-from phirl_gym.train import DEFAULT_RUN, RunConfig
+from phirl_gym.train import DEFAULT_RUN, ONLINE_SEGMENTS, OnlineAnnotationCallback, RunConfig
 
 
 def config(**fields):
@@ -33,6 +38,9 @@ def test_unset_loop_fields_take_the_env_defaults():
         ({"select_episodes": 0}, "select_episodes"),
         ({"select_episodes": 2.5}, "select_episodes"),
         ({"annotations": ""}, "annotations"),
+        ({"online_every": -1}, "online_every"),
+        ({"online_rollouts": 0}, "online_rollouts"),
+        ({"method": "airl", "online_every": 100}, "online_every"),
     ],
 )
 def test_invalid_run_configs_are_refused_by_name(fields, word):
@@ -58,3 +66,28 @@ def test_phirl_train_reports_a_bad_config_file_in_one_line(tmp_path):
     assert done.returncode == 2
     assert "select_episodes" in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_the_online_step_annotates_policy_rollouts_into_the_trainer():
+    run = config(online_every=100, online_rollouts=3, horizon=30)
+    env = gym.make("phirl_gym/PointLift-v0", horizon=30)
+    trainer = Trainer(env.observation_space.shape[0], TrainerConfig(hidden=(16, 16)))
+    online = OnlineAnnotationCallback(run, trainer)
+    model = SAC("MlpPolicy", env, seed=0)
+    model.set_logger(configure(None, []))
+    online.init_callback(model)
+    online._run()
+    assert trainer.n_annotated == 3 and len(online.demos) == 3
+    for states, boundaries, progress in online.demos:
+        assert states.shape == (31, env.observation_space.shape[0])
+        np.testing.assert_array_equal(boundaries, np.round(np.linspace(0, 30, ONLINE_SEGMENTS + 1)))
+        assert progress.shape == (ONLINE_SEGMENTS + 1,) and np.all((progress >= 0) & (progress <= 100))
+        assert progress[0] < 10  # the block rests on the table at reset: (nearly) no progress
+    # the episodes differ (reset seeds from the callback's own generator) and resume restores them
+    assert not np.array_equal(online.demos[0][0][0], online.demos[1][0][0])
+    again = OnlineAnnotationCallback(
+        run, Trainer(env.observation_space.shape[0], TrainerConfig(hidden=(16, 16)))
+    )
+    again.load_state(online.state())
+    assert again.trainer.n_annotated == 3
+    assert again.rng.integers(2**31) == online.rng.integers(2**31)
