@@ -7,7 +7,10 @@ the default (256, 256). Each repeat uses its own seed for both runs of its pair,
 overhead is the median of the pairs' ratios. Speeds are per CPU second of this process (``process_time``),
 so other load on the machine does not count; ``--wall`` uses wall time instead. Different seeds matter:
 once the rewards differ the two runs' trajectories differ, and robosuite's cost per step depends on
-contacts, so one seed's pair carries a bias that repeating it cannot average out.
+contacts, so one seed's pair carries a bias that repeating it cannot average out (measured here: PPO
+pairs from -5% to +20%). ``overhead_<algo>_attributed`` avoids that: inside each PHIRL run, the CPU time
+of PHIRL's own code (the VecEnv wrapper without the env step it wraps, the callback's hooks, the replay
+buffer's relabelling without SB3's sampling) over the rest of the run.
 
 Usage: python benches/bench_loop.py [--json] [--ppo-steps N] [--sac-steps N] [--repeats R] [--wall]
 """
@@ -15,15 +18,20 @@ Usage: python benches/bench_loop.py [--json] [--ppo-steps N] [--sac-steps N] [--
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any
+from unittest import mock
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 import phirl_gym  # noqa: F401  (registers the environments)
 from phirl_gym import AnnotatedDemo, Trainer, TrainerConfig
@@ -43,8 +51,51 @@ def synthetic_expert(obs_dim: int, rng: np.random.Generator) -> tuple[ExpertData
     return expert, demos
 
 
-def run(algo: str, steps: int, with_phirl: bool, seed: int = 0, wall: bool = False) -> float:
-    """Env steps per (CPU or wall) second of one training run."""
+class PhirlClock:
+    """CPU seconds spent in PHIRL's own code while patched in (``with PhirlClock() as clock``)."""
+
+    #: (class, method, what it wraps): the wrapped SB3 call's time is not PHIRL's.
+    OUTER = (
+        (PHIRLVecReward, "step_wait", (DummyVecEnv, "step_wait")),
+        (PHIRLReplayBuffer, "_get_samples", (ReplayBuffer, "_get_samples")),
+        (PHIRLCallback, "_on_step", None),
+        (PHIRLCallback, "_on_rollout_end", None),
+    )
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._stack = contextlib.ExitStack()
+        self._depth = 0
+
+    def _timed(self, method: Callable[..., Any], sign: float) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            if sign < 0 and self._depth == 0:  # an SB3 call outside PHIRL's code: not ours to count
+                return method(*args, **kwargs)
+            self._depth += sign > 0
+            start = time.process_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                self.seconds += sign * (time.process_time() - start)
+                self._depth -= sign > 0
+
+        return wrapper
+
+    def __enter__(self) -> PhirlClock:
+        for cls, name, inner in self.OUTER:
+            self._stack.enter_context(mock.patch.object(cls, name, self._timed(getattr(cls, name), 1.0)))
+            if inner is not None:
+                inner_cls, inner_name = inner
+                timed = self._timed(getattr(inner_cls, inner_name), -1.0)
+                self._stack.enter_context(mock.patch.object(inner_cls, inner_name, timed))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+
+def run(algo: str, steps: int, with_phirl: bool, seed: int = 0, wall: bool = False) -> tuple[float, float]:
+    """Env steps per (CPU or wall) second of one training run, and the share of PHIRL's own code."""
     venv = make_vec_env(ENV, n_envs=1, seed=seed)
     kwargs: dict = {"seed": seed}
     if algo == "ppo":
@@ -62,11 +113,12 @@ def run(algo: str, steps: int, with_phirl: bool, seed: int = 0, wall: bool = Fal
             kwargs["replay_buffer_class"] = PHIRLReplayBuffer
     model = (PPO if algo == "ppo" else SAC)("MlpPolicy", venv, **kwargs)
     clock = time.perf_counter if wall else time.process_time
-    start = clock()
-    model.learn(steps, callback=callback)
-    elapsed = clock() - start
+    with PhirlClock() as phirl:
+        start = clock()
+        model.learn(steps, callback=callback)
+        elapsed = clock() - start
     venv.close()
-    return steps / elapsed
+    return steps / elapsed, phirl.seconds / (elapsed - phirl.seconds)
 
 
 def main() -> None:
@@ -82,15 +134,18 @@ def main() -> None:
     torch.set_num_threads(1)
     result: dict[str, Any] = {}
     for algo, steps in (("ppo", args.ppo_steps), ("sac", args.sac_steps)):
-        base, phirl = [], []
+        base, phirl, attributed = [], [], []
         for seed in range(args.repeats):
-            base.append(run(algo, steps, with_phirl=False, seed=seed, wall=args.wall))
-            phirl.append(run(algo, steps, with_phirl=True, seed=seed, wall=args.wall))
+            base.append(run(algo, steps, with_phirl=False, seed=seed, wall=args.wall)[0])
+            speed, share = run(algo, steps, with_phirl=True, seed=seed, wall=args.wall)
+            phirl.append(speed)
+            attributed.append(share)
         result[f"steps_per_s_{algo}_env_reward"] = statistics.median(base)
         result[f"steps_per_s_{algo}_phirl"] = statistics.median(phirl)
         overheads = [b / p - 1.0 for b, p in zip(base, phirl, strict=True)]
         result[f"overhead_{algo}"] = statistics.median(overheads)
         result[f"overhead_{algo}_per_seed"] = overheads
+        result[f"overhead_{algo}_attributed"] = statistics.median(attributed)
     if args.json:
         print(json.dumps(result))
         return
@@ -102,7 +157,7 @@ def main() -> None:
             f"{algo.upper()}: env reward {base:.1f} steps/s, PHIRL {phirl:.1f} steps/s, "
             f"overhead {overhead:+.1%} (per seed: "
             + ", ".join(f"{o:+.1%}" for o in result[f"overhead_{algo}_per_seed"])
-            + ")"
+            + f"); PHIRL's own code {result[f'overhead_{algo}_attributed']:.1%} of the rest"
         )
 
 
