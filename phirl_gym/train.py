@@ -166,6 +166,9 @@ class RunConfig:
 #: pushes g down where the policy dwells and the demos do not. Measured (30k steps, best-of-run policy,
 #: 50 episodes, six 25-demo PH datasets/seeds and one 60-demo MH): one discriminator step gave PH mean
 #: success 0.83 (lowest 0.72) and MH 0.00; eight give PH 0.88 (five of six >= 0.8, lowest 0.72), MH 0.32.
+#: With fused Adam in SAC (same math, other rounding, so other trajectories): PH 0.98, 0.92, 0.78, 0.92,
+#: 0.50, 0.74 (mean 0.81), MH 0.00; the online step (see RunConfig.online_every, off here) lifts this MH
+#: run to 0.84 but costs PH (0.98, 0.20, 0.06, 0.60 on four of the six), so it is not a default.
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -357,7 +360,8 @@ class _PeriodicCallback(BaseCallback):
         self.next_at = every
 
     def _init_callback(self) -> None:
-        self.next_at = (self.num_timesteps // self.every + 1) * self.every
+        # the model's count: a resumed run's callbacks see its steps only from their first on_step
+        self.next_at = (self.model.num_timesteps // self.every + 1) * self.every
 
     def _on_rollout_start(self) -> None:
         if self.num_timesteps >= self.next_at:
