@@ -54,8 +54,8 @@ def evaluate_policy(
     Returns:
         Success count and rate, mean and std env reward, and the per-episode values.
     """
-    envs = [env] if isinstance(env, gym.Env) else list(env)
     batched = not isinstance(env, gym.Env)
+    envs = list(env) if batched else [env]
     rewards = np.zeros(episodes)
     successes = np.zeros(episodes, dtype=bool)
     lengths = np.zeros(episodes, dtype=int)

@@ -41,7 +41,7 @@ from phirl_gym._core import AnnotatedDemo, Trainer
 from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
 from phirl_gym.config import TrainerConfig, check_fields
 from phirl_gym.data import atomic_path, load_annotations, read_robomimic, to_annotated_demos
-from phirl_gym.data.annotate import equal_boundaries
+from phirl_gym.data.annotate import DEFAULT_SEGMENTS, equal_boundaries
 from phirl_gym.data.annotators import annotate_demo, default_annotators
 from phirl_gym.data.operators import ENV_IDS
 from phirl_gym.errors import ConfigError
@@ -207,8 +207,6 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "online_every": 0,
     },
 }
-#: Segments per online-annotated rollout (as ``phirl annotate``'s default).
-ONLINE_SEGMENTS = 10
 #: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
 #: instead of a few per tensor): ~10% faster PointLift SAC steps here (4.6 against 5.2 ms).
 DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
@@ -443,7 +441,7 @@ class OnlineAnnotationCallback(_PeriodicCallback):
         super().__init__(config.setting("online_every"))
         self.trainer, self.rollouts = trainer, config.online_rollouts
         self.env = gym.make(ENV_IDS[config.env], **env_kwargs(config))
-        self.annotators = default_annotators(3, seed=config.seed + 20_000)
+        self.annotators = default_annotators(seed=config.seed + 20_000)
         self.rng = np.random.default_rng(config.seed + 20_000)
         self.demos: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
@@ -468,7 +466,7 @@ class OnlineAnnotationCallback(_PeriodicCallback):
             states.append(obs)
             oracle.append(self.env.unwrapped.progress())
             done = terminated or truncated
-        boundaries = equal_boundaries(len(states) - 1, ONLINE_SEGMENTS)
+        boundaries = equal_boundaries(len(states) - 1, DEFAULT_SEGMENTS)
         labels = annotate_demo(np.asarray(oracle)[boundaries], self.annotators)
         return np.asarray(states, np.float32), boundaries, np.mean(list(labels.values()), axis=0)
 

@@ -11,8 +11,9 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 
 from phirl_gym import Trainer, TrainerConfig
+from phirl_gym.data.annotate import DEFAULT_SEGMENTS
 from phirl_gym.errors import ConfigError
-from phirl_gym.train import DEFAULT_RUN, ONLINE_SEGMENTS, OnlineAnnotationCallback, RunConfig
+from phirl_gym.train import DEFAULT_RUN, OnlineAnnotationCallback, RunConfig
 
 
 def config(**fields):
@@ -80,8 +81,8 @@ def test_the_online_step_annotates_policy_rollouts_into_the_trainer():
     assert trainer.n_annotated == 3 and len(online.demos) == 3
     for states, boundaries, progress in online.demos:
         assert states.shape == (31, env.observation_space.shape[0])
-        np.testing.assert_array_equal(boundaries, np.round(np.linspace(0, 30, ONLINE_SEGMENTS + 1)))
-        assert progress.shape == (ONLINE_SEGMENTS + 1,) and np.all((progress >= 0) & (progress <= 100))
+        np.testing.assert_array_equal(boundaries, np.round(np.linspace(0, 30, DEFAULT_SEGMENTS + 1)))
+        assert progress.shape == (DEFAULT_SEGMENTS + 1,) and np.all((progress >= 0) & (progress <= 100))
         assert progress[0] < 10  # the block rests on the table at reset: (nearly) no progress
     # the episodes differ (reset seeds from the callback's own generator) and resume restores them
     assert not np.array_equal(online.demos[0][0][0], online.demos[1][0][0])

@@ -90,6 +90,10 @@ def make_env_from_args(env_args: dict[str, Any], where: str) -> Any:
     )
 
 
+#: Equal segments per annotated demo unless asked otherwise (``phirl annotate``, the online step).
+DEFAULT_SEGMENTS = 10
+
+
 def equal_boundaries(num_samples: int, segments: int) -> np.ndarray:
     """Boundaries of ``segments`` equal segments of the states ``0 .. num_samples``.
 
@@ -221,7 +225,7 @@ def annotate(
     dataset_path: str | os.PathLike[str],
     out: str | os.PathLike[str],
     fraction: float = 0.1,
-    segments: int = 10,
+    segments: int = DEFAULT_SEGMENTS,
     annotators: int = 3,
     seed: int = 0,
     progress: bool = True,
