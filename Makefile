@@ -7,13 +7,19 @@ STAMP := $(VENV)/.deps-installed
 
 .PHONY: setup build test test-quick lint rust-test demo bench clean
 
+# Measured on a fresh setup: 10.3 GiB at peak (pip's downloads beside what it installed), 7 GiB after.
+SETUP_GIB := 10.5
+
 $(STAMP): pyproject.toml
+	@$(PYTHON) -c "import shutil, sys; free = shutil.disk_usage('.').free / 2**30; sys.exit(None if free >= $(SETUP_GIB) \
+		else 'make: setting up $(VENV) needs $(SETUP_GIB) GiB of free disk here (torch and its CUDA libraries); %.1f GiB is free.' % free)"
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install "maturin>=1.7,<2"
+	$(PY) -m pip install --no-cache-dir --upgrade pip
+	$(PY) -m pip install --no-cache-dir "maturin>=1.7,<2"
 	# Dependencies only (the project itself is built by `maturin develop` below).
 	$(PY) -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(p['dependencies'] + p['optional-dependencies']['dev']))" > $(VENV)/requirements.txt
-	$(PY) -m pip install -r $(VENV)/requirements.txt
+	# No pip cache: torch's CUDA wheels would keep another 3.5 GiB on disk after they are installed.
+	$(PY) -m pip install --no-cache-dir -r $(VENV)/requirements.txt
 	# Editable install of the package itself (entry points; the extension is rebuilt by `build`).
 	$(VENV)/bin/maturin develop --release
 	touch $(STAMP)
