@@ -9,6 +9,7 @@ tiny PointLift dataset and such a folder first, so it runs anywhere.
 
 import argparse
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,8 @@ from phirl_gym.data.collect import collect
 
 OBS_KEYS = ["object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
 
+SCRATCH = Path(tempfile.gettempdir())  # where the example keeps what it makes for itself
+
 
 def main() -> None:
     parser = argparse.ArgumentParser()
@@ -27,7 +30,8 @@ def main() -> None:
     args = parser.parse_args()
     obs_keys = OBS_KEYS
     if args.dataset is None:
-        args.dataset, args.annotations = "/tmp/phirl_example_real.hdf5", "/tmp/phirl_example_authors"
+        args.dataset = str(SCRATCH / "phirl_example_real.hdf5")
+        args.annotations = str(SCRATCH / "phirl_example_authors")
         collect("pointlift", "ph", args.dataset, n_demos=4, progress=False)
         folder = Path(args.annotations)
         folder.mkdir(exist_ok=True)

@@ -6,6 +6,8 @@ Without --dataset it collects a small PointLift dataset and annotates 10% of it 
 """
 
 import argparse
+import tempfile
+from pathlib import Path
 
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
@@ -18,6 +20,8 @@ from phirl_gym.data.annotate import annotate
 from phirl_gym.data.collect import collect
 from phirl_gym.wrappers import PHIRLVecReward
 
+SCRATCH = Path(tempfile.gettempdir())  # where the example keeps what it makes for itself
+
 
 def main() -> None:
     parser = argparse.ArgumentParser()
@@ -26,7 +30,8 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=20_000)
     args = parser.parse_args()
     if args.dataset is None:
-        args.dataset, args.annotations = "/tmp/phirl_example_pl.hdf5", "/tmp/phirl_example_pl.json"
+        args.dataset = str(SCRATCH / "phirl_example_pl.hdf5")
+        args.annotations = str(SCRATCH / "phirl_example_pl.json")
         collect("pointlift", "ph", args.dataset, n_demos=20, progress=False)
         annotate(args.dataset, args.annotations, fraction=0.1, progress=False)
 
@@ -44,7 +49,7 @@ def main() -> None:
     model.learn(args.timesteps, callback=callback)
     last = callback.history[-1]
     print(f"{len(callback.history)} PHIRL rounds; last discriminator loss {last['disc_loss']:.3f}")
-    trainer.reward_net().save("/tmp/phirl_example_ppo_reward.safetensors")
+    trainer.reward_net().save(str(SCRATCH / "phirl_example_ppo_reward.safetensors"))
 
 
 if __name__ == "__main__":

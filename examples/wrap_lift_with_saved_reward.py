@@ -6,6 +6,8 @@ Without --model it saves a freshly initialised net first (the wrapper works the 
 """
 
 import argparse
+import tempfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -13,6 +15,8 @@ import numpy as np
 import phirl_gym  # noqa: F401  (registers the environments)
 from phirl_gym import RewardNet
 from phirl_gym.wrappers import PHIRLReward
+
+SCRATCH = Path(tempfile.gettempdir())  # where the example keeps what it makes for itself
 
 
 def main() -> None:
@@ -24,7 +28,7 @@ def main() -> None:
 
     env = gym.make(args.env)
     if args.model is None:
-        args.model = "/tmp/phirl_example_reward.safetensors"
+        args.model = str(SCRATCH / "phirl_example_reward.safetensors")
         keys = env.unwrapped.obs_keys
         RewardNet(env.observation_space.shape[0], obs_keys=keys).save(args.model)
     env = PHIRLReward(env, RewardNet.load(args.model))  # reward="g" for the disentangled reward
