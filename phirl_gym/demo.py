@@ -1,4 +1,4 @@
-"""``phirl demo``: the whole pipeline on a built-in default, in about nine minutes on two cores.
+"""``phirl demo``: the whole pipeline on a built-in default, in about six minutes on two cores.
 
 1. collect a PH-like dataset (one proficient operator) and an MH-like dataset (six operators of graded
    skill, with failed demos) on PointLift with the scripted operators;
@@ -39,7 +39,7 @@ from phirl_gym.train import RunConfig, train
 
 @dataclass
 class DemoSettings:
-    """Scale of ``phirl demo`` (the defaults finish in about nine minutes on two cores)."""
+    """Scale of ``phirl demo`` (the defaults finish in about six minutes on two cores)."""
 
     out: str = "runs/demo"
     """Output folder."""

@@ -161,19 +161,20 @@ class RunConfig:
 
 #: Trainer defaults per env. PointLift's are tuned so that `phirl train --env pointlift` reaches >= 80%
 #: success at 30k steps from 25 demos (tests/test_learning.py): eight discriminator steps and eight shaping
-#: steps (at a higher learning rate) every 50 env steps. The shaping alone makes g(s) peak half-way up the
-#: lift (g follows progress *rate*), and a policy hovering there earns the most; the discriminator is what
-#: pushes g down where the policy dwells and the demos do not. Measured (30k steps, best-of-run policy,
-#: 50 episodes, six 25-demo PH datasets/seeds and one 60-demo MH): one discriminator step gave PH mean
-#: success 0.83 (lowest 0.72) and MH 0.00; eight give PH 0.88 (five of six >= 0.8, lowest 0.72), MH 0.32.
-#: With fused Adam in SAC (same math, other rounding, so other trajectories): PH 0.98, 0.92, 0.78, 0.92,
-#: 0.50, 0.74 (mean 0.81), MH 0.00; the online step (see RunConfig.online_every, off here) lifts this MH
-#: run to 0.84 but costs PH (0.98, 0.20, 0.06, 0.60 on four of the six), so it is not a default.
+#: steps, both at lr 3e-4, every 50 env steps. The shaping alone makes g(s) peak half-way up the lift (g
+#: follows progress *rate*), and a policy hovering there earns the most; the discriminator is what pushes
+#: g down where the policy dwells and the demos do not, so the shaping must not outpace it. Measured (30k
+#: steps, best-of-run policy, 50 episodes; six 25-demo PH dataset/seed pairs, four 60-demo MH pairs):
+#: shaping lr 1e-3 gave PH 0.98, 0.92, 0.78, 0.92, 0.50, 0.74 (mean 0.81) and MH 0.00, 0.58, 0.02, 0.72
+#: (mean 0.33); 3e-4 gives PH 0.98, 0.84, 0.88, 0.80, 0.92, 0.82 (mean 0.87) and MH 0.86, 0.44, 0.76,
+#: 0.62 (mean 0.67); 1e-4 gave PH 0.64 and MH 0.72 on the two pairs tried. One discriminator step instead of
+#: eight gave PH mean 0.83 and MH 0.00 (before fused Adam). The online step (RunConfig.online_every, off
+#: here) is not a default: with lr 1e-3 it lifted MH (0, 0) to 0.84 but cost PH (0.20 and 0.06 on two pairs).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
         "disc_lr": 3e-4,
-        "shape_lr": 1e-3,
+        "shape_lr": 3e-4,
         "disc_batch_size": 256,
         "n_disc": 8,
         "n_shape": 8,
