@@ -178,10 +178,10 @@ def comparison_table(name_a: str, eval_a: dict[str, Any], name_b: str, eval_b: d
     return "\n".join(lines)
 
 
-def _read_metrics(run: Path) -> dict[str, np.ndarray]:
+def _read_metrics(path: Path) -> dict[str, np.ndarray]:
     import csv
 
-    with open(run / "metrics.csv", newline="") as f:
+    with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     keys = rows[0].keys() if rows else []
     return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in keys}
@@ -201,14 +201,22 @@ def plot_learning_curves(runs: dict[str, str | os.PathLike[str]], out: str | os.
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for label, run in runs.items():
-        m = _read_metrics(Path(run))
+        m = _read_metrics(Path(run) / "metrics.csv")
         if "timesteps" not in m:
             continue
+        lines: dict[str, Any] = {}
         for ax, key in zip(axes, ("success_rate", "env_reward_mean"), strict=True):
             if key in m:
-                ax.plot(m["timesteps"], m[key], label=label)
+                (lines[key],) = ax.plot(m["timesteps"], m[key], label=label)
+        selection = Path(run) / "selection.csv"
+        if selection.exists() and "success_rate" in lines:
+            evals = _read_metrics(selection)
+            color = lines["success_rate"].get_color()
+            axes[0].plot(evals["timesteps"], evals["success_rate"], "o", ms=3, color=color)
     for ax, title in zip(
-        axes, ("training success rate (last 100 episodes)", "mean env reward per step"), strict=True
+        axes,
+        ("success rate: training (line), selection evaluations (dots)", "mean env reward per step"),
+        strict=True,
     ):
         ax.set_title(title)
         ax.set_xlabel("env steps")

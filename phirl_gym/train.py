@@ -2,7 +2,9 @@
 
 A run directory holds ``config.json`` (everything that defines the run), ``reward.safetensors`` (the
 learned reward net), ``trainer.safetensors`` (full trainer state), ``policy.zip`` (SB3), ``metrics.csv``
-(one row per PHIRL round) and ``checkpoint/`` (the latest checkpoint, for ``--resume``).
+(one row per PHIRL round) and ``checkpoint/`` (the latest checkpoint, for ``--resume``). Runs that select
+their best policy (``select_every`` > 0) also write ``selection.csv`` (one row per evaluation); their
+``policy.zip`` is the best policy and ``policy_last.zip`` the last.
 
 Checkpoints are taken every ``checkpoint_every`` env steps at a rollout boundary and hold the trainer,
 the policy with its optimisers, the replay buffer (SAC), the callback state, every RNG state and the
@@ -393,12 +395,16 @@ class CheckpointCallback(_PeriodicCallback):
 
 
 class SelectBestCallback(_PeriodicCallback):
-    """Keeps the policy with the best success rate (then env reward) under periodic evaluation."""
+    """Keeps the policy with the best success rate (then env reward) under periodic evaluation.
+
+    Evaluates every ``select_every`` env steps and once more at the end of training.
+    """
 
     def __init__(self, config: RunConfig, run_dir: Path) -> None:
         super().__init__(config.setting("select_every"))
         self.config, self.run_dir = config, run_dir
         self.best: tuple[float, float] | None = None
+        self.history: list[dict[str, float]] = []  # every evaluation, written to selection.csv
         self.episodes = config.setting("select_episodes")
         # PointLift envs are cheap: all episodes at once, one batched predict per step (robosuite: one env)
         n_envs = self.episodes if config.env == "pointlift" else 1
@@ -408,6 +414,9 @@ class SelectBestCallback(_PeriodicCallback):
         result = evaluate_policy(self.model, self.envs, self.episodes, seed=self.config.seed + 10_000)
         score = (result["success_rate"], result["env_reward_mean"])
         self.logger.record("phirl/select_success_rate", result["success_rate"])
+        self.history.append(
+            {"timesteps": self.model.num_timesteps, "success_rate": score[0], "env_reward_mean": score[1]}
+        )
         if self.best is None or score > self.best:
             self.best = score
             buffer = io.BytesIO()
@@ -415,14 +424,17 @@ class SelectBestCallback(_PeriodicCallback):
             _write_bytes(self.run_dir / "policy_best.zip", buffer.getvalue())
 
     def state(self) -> Any:
-        """The best score so far (for checkpoints)."""
-        return self.best
+        """The best score so far and every evaluation (for checkpoints)."""
+        return {"best": self.best, "history": self.history}
 
     def load_state(self, state: Any) -> None:
         """Restore :meth:`state`."""
-        self.best = None if state is None else tuple(state)
+        self.best = None if state["best"] is None else tuple(state["best"])
+        self.history = list(state["history"])
 
     def _on_training_end(self) -> None:
+        if not self.history or self.history[-1]["timesteps"] < self.num_timesteps:
+            self._run()  # the final policy competes too
         for env in self.envs:
             env.close()
 
@@ -665,5 +677,7 @@ def train(
     else:
         _write_bytes(run_dir / "policy.zip", buffer.getvalue())
     write_metrics(run_dir / "metrics.csv", phirl.history)
+    if select is not None and select.history:
+        write_metrics(run_dir / "selection.csv", select.history)
     venv.close()
     return run_dir

@@ -20,3 +20,6 @@ def test_demo_pipeline_writes_the_comparison_and_plots(tmp_path):
             assert (out / name).read_bytes()[:4] == b"\x89PNG"
         for method in ("phirl", "airl"):
             assert (out / f"{preset}_{method}" / "eval.json").exists()
+            selection = (out / f"{preset}_{method}" / "selection.csv").read_text().splitlines()
+            assert selection[0] == "timesteps,env_reward_mean,success_rate"
+            assert [row.split(",")[0] for row in selection[1:]] == ["1000", "1500"]  # every 1000, and the end

@@ -104,3 +104,6 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(pointlift_data, tmp_pa
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     assert Path(killed / "policy.zip").exists()
+    # every best-policy evaluation (1000, ..., 5000), those from before the kill included
+    selection = (killed / "selection.csv").read_text()
+    assert selection == (tmp_path / "full" / "selection.csv").read_text() and len(selection.splitlines()) == 6
