@@ -67,7 +67,8 @@ def _train(args: argparse.Namespace) -> int:
             given[name] = getattr(args, name)
     config = RunConfig.from_dict({**overrides, **given})
     run = train(config, args.out, resume=args.resume, progress=not args.no_progress)
-    print(f"wrote {run}: reward.safetensors, trainer.safetensors, policy.zip, metrics.csv, config.json")
+    written = sorted(path.name for path in run.iterdir() if path.is_file())
+    print(f"wrote {run}: {', '.join(written)}")
     return 0
 
 
