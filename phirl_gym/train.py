@@ -403,7 +403,6 @@ class SelectBestCallback(_PeriodicCallback):
     def __init__(self, config: RunConfig, run_dir: Path) -> None:
         super().__init__(config.setting("select_every"))
         self.config, self.run_dir = config, run_dir
-        self.best: tuple[float, float] | None = None
         self.history: list[dict[str, float]] = []  # every evaluation, written to selection.csv
         self.episodes = config.setting("select_episodes")
         # PointLift envs are cheap: all episodes at once, one batched predict per step (robosuite: one env)
@@ -412,25 +411,31 @@ class SelectBestCallback(_PeriodicCallback):
 
     def _run(self) -> None:
         result = evaluate_policy(self.model, self.envs, self.episodes, seed=self.config.seed + 10_000)
-        score = (result["success_rate"], result["env_reward_mean"])
         self.logger.record("phirl/select_success_rate", result["success_rate"])
+        best = max(map(self._score, self.history), default=None)
         self.history.append(
-            {"timesteps": self.model.num_timesteps, "success_rate": score[0], "env_reward_mean": score[1]}
+            {
+                "timesteps": self.model.num_timesteps,
+                "success_rate": result["success_rate"],
+                "env_reward_mean": result["env_reward_mean"],
+            }
         )
-        if self.best is None or score > self.best:
-            self.best = score
+        if best is None or self._score(self.history[-1]) > best:
             buffer = io.BytesIO()
             self.model.save(buffer)
             _write_bytes(self.run_dir / "policy_best.zip", buffer.getvalue())
 
+    @staticmethod
+    def _score(evaluation: dict[str, float]) -> tuple[float, float]:
+        return evaluation["success_rate"], evaluation["env_reward_mean"]
+
     def state(self) -> Any:
-        """The best score so far and every evaluation (for checkpoints)."""
-        return {"best": self.best, "history": self.history}
+        """Every evaluation so far (for checkpoints; the best is the highest score among them)."""
+        return self.history
 
     def load_state(self, state: Any) -> None:
         """Restore :meth:`state`."""
-        self.best = None if state["best"] is None else tuple(state["best"])
-        self.history = list(state["history"])
+        self.history = list(state)
 
     def _on_training_end(self) -> None:
         if not self.history or self.history[-1]["timesteps"] < self.num_timesteps:

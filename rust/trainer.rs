@@ -338,10 +338,7 @@ impl Trainer {
         let indices = match indices {
             Some(i) => i,
             None => {
-                if self.n_annotated() == 0 {
-                    return Err(value_err!("no annotated demos: call add_annotated_demos first"));
-                }
-                sampled = self.sample_demos();
+                sampled = self.sample_demos(); // empty without demos: `demos_at` names the error
                 &sampled
             }
         };
