@@ -1,4 +1,4 @@
-"""Rust core against the torch reference on identical work, in one run.
+"""The Rust backend against the torch backend (on the CPU) on identical work, in one run.
 
 Measures, with runs interleaved and medians reported:
   (a) one full round (one discriminator step + one shaping step) at batch 64, 512 and 2048
@@ -7,7 +7,9 @@ Measures, with runs interleaved and medians reported:
   (c) the machine's single-precision GEMM rate (torch.mm, 1024^3, same threads), to state each round
       as a fraction of that peak.
 
-The Rust core is single-threaded; torch gets the same thread count (``--threads``, default 1).
+Both go through the same ``phirl_gym.Trainer`` API (the torch backend's time includes moving the
+inputs into torch). The Rust core is single-threaded; torch gets the same thread count (``--threads``,
+default 1).
 
 Usage: python benches/bench_core.py [--json] [--repeats N] [--threads T]
 """
@@ -25,7 +27,6 @@ import numpy as np
 import torch
 
 from phirl_gym import AnnotatedDemo, RewardNet, Trainer, TrainerConfig, Transitions
-from phirl_gym.reference import TorchDemo, TorchTrainer, TorchTransitions
 
 OBS_DIM = 19
 HIDDEN = (256, 256)
@@ -71,8 +72,8 @@ def make_work(batch: int, rng: np.random.Generator) -> dict[str, object]:
     return {"expert": transitions(), "policy": transitions(), "demos": demos}
 
 
-def rust_round(batch: int, work: dict) -> Callable[[], object]:
-    config = TrainerConfig(hidden=HIDDEN, disc_batch_size=batch, demos_per_step=N_DEMOS)
+def backend_round(backend: str, batch: int, work: dict) -> Callable[[], object]:
+    config = TrainerConfig(hidden=HIDDEN, disc_batch_size=batch, demos_per_step=N_DEMOS, backend=backend)
     trainer = Trainer(OBS_DIM, config)
     trainer.add_annotated_demos([AnnotatedDemo(*d) for d in work["demos"]])
     expert, policy = Transitions(*work["expert"]), Transitions(*work["policy"])
@@ -81,24 +82,6 @@ def rust_round(batch: int, work: dict) -> Callable[[], object]:
     def run() -> None:
         trainer.discriminator_step(expert, policy)
         trainer.shaping_step(indices)
-
-    return run
-
-
-def torch_round(batch: int, work: dict) -> Callable[[], object]:
-    config = TrainerConfig(hidden=HIDDEN, disc_batch_size=batch, demos_per_step=N_DEMOS)
-    trainer = TorchTrainer(OBS_DIM, config)
-    # torch's fastest Adam (multi-tensor) rather than the per-parameter loop the parity tests use.
-    params = list(trainer.net.parameters())
-    for name, lr in (("disc_adam", config.disc_lr), ("shape_adam", config.shape_lr)):
-        setattr(trainer, name, torch.optim.Adam(params, lr=lr, foreach=True))
-    expert = TorchTransitions.from_numpy(*work["expert"])
-    policy = TorchTransitions.from_numpy(*work["policy"])
-    demos = [TorchDemo.from_numpy(*d) for d in work["demos"]]
-
-    def run() -> None:
-        trainer.discriminator_step(expert, policy)
-        trainer.shaping_step(demos)
 
     return run
 
@@ -143,23 +126,21 @@ def main() -> None:
     for batch in (64, 512, 2048):
         work = make_work(batch, rng)
         repeats = args.repeats if batch < 2048 else max(5, args.repeats // 2)
-        t = interleaved_medians({"rust": rust_round(batch, work), "torch": torch_round(batch, work)}, repeats)
+        rounds = {backend: backend_round(backend, batch, work) for backend in ("rust", "torch")}
+        t = interleaved_medians(rounds, repeats)
         result[f"rust_ms_b{batch}"] = 1e3 * t["rust"]
         result[f"torch_ms_b{batch}"] = 1e3 * t["torch"]
         result[f"speedup_round_b{batch}"] = t["torch"] / t["rust"]
         result[f"peak_fraction_b{batch}"] = round_flops(batch) / t["rust"] / 1e9 / peak
 
     net = RewardNet(OBS_DIM, HIDDEN)
-    torch_net = TorchTrainer(OBS_DIM, TrainerConfig(hidden=HIDDEN)).net
+    torch_trainer = Trainer(OBS_DIM, TrainerConfig(hidden=HIDDEN, backend="torch"))
     for n in (1, 16):
         obs = rng.standard_normal((n, OBS_DIM), dtype=np.float32)
-
-        def torch_infer(obs: np.ndarray = obs) -> np.ndarray:
-            with torch.no_grad():
-                return torch_net.g(torch.from_numpy(obs)).numpy()
-
         t = interleaved_medians(
-            {"rust": lambda obs=obs: net.reward(obs), "torch": torch_infer}, 9, calls=2000
+            {"rust": lambda obs=obs: net.reward(obs), "torch": lambda obs=obs: torch_trainer.reward(obs)},
+            9,
+            calls=2000,
         )
         result[f"infer_us_{n}"] = 1e6 * t["rust"]
         result[f"torch_infer_us_{n}"] = 1e6 * t["torch"]

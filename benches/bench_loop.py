@@ -35,7 +35,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import phirl_gym  # noqa: F401  (registers the environments)
 from phirl_gym import AnnotatedDemo, Trainer, TrainerConfig
-from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
+from phirl_gym.callbacks import ExpertData, PHIRLReplayBuffer, PPOPHIRLCallback, SACPHIRLCallback
 from phirl_gym.wrappers import PHIRLVecReward
 
 ENV = "phirl_gym/Lift-v0"
@@ -58,8 +58,8 @@ class PhirlClock:
     OUTER = (
         (PHIRLVecReward, "step_wait", (DummyVecEnv, "step_wait")),
         (PHIRLReplayBuffer, "_get_samples", (ReplayBuffer, "_get_samples")),
-        (PHIRLCallback, "_on_step", None),
-        (PHIRLCallback, "_on_rollout_end", None),
+        (SACPHIRLCallback, "_on_step", None),
+        (PPOPHIRLCallback, "_on_rollout_end", None),
     )
 
     def __init__(self) -> None:
@@ -108,9 +108,11 @@ def run(algo: str, steps: int, with_phirl: bool, seed: int = 0, wall: bool = Fal
         trainer = Trainer(venv.observation_space.shape[0], TrainerConfig(seed=seed))
         trainer.add_annotated_demos(demos)
         venv = PHIRLVecReward(venv, trainer)
-        callback = PHIRLCallback(trainer, expert, update_every=500)
         if algo == "sac":
             kwargs["replay_buffer_class"] = PHIRLReplayBuffer
+            callback = SACPHIRLCallback(trainer, expert, update_every=500, policy_window=5000)
+        else:
+            callback = PPOPHIRLCallback(trainer, expert)
     model = (PPO if algo == "ppo" else SAC)("MlpPolicy", venv, **kwargs)
     clock = time.perf_counter if wall else time.process_time
     with PhirlClock() as phirl:

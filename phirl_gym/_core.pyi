@@ -4,12 +4,12 @@ Arrays go in as numpy arrays of any float dtype and layout (they are converted t
 once per call) and come out as float32 arrays. Every error is one of :mod:`phirl_gym.errors`.
 Long calls release the GIL.
 
-Math (ARCHITECTURE.md section 3): inputs are normalised ``ŝ = (s - mean) / sqrt(var + 1e-8)``;
+Math (see docs/method.md): inputs are normalised ``ŝ = (s - mean) / sqrt(var + 1e-8)``;
 ``g(ŝ)`` is the reward MLP, ``h(ŝ)`` the potential MLP and
 ``f(s, a, s') = g(ŝ) + gamma * (1 - terminated) * h(ŝ') - h(ŝ)``.
 """
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from os import PathLike
 
 import numpy as np
@@ -91,6 +91,8 @@ class Transitions:
     def __len__(self) -> int: ...
     @property
     def obs_dim(self) -> int: ...
+    def arrays(self) -> tuple[_F32, _F32, _F32, _F32]:
+        """The validated ``(obs, next_obs, terminated, log_pi)`` as float32 copies (terminated 0/1)."""
 
 class AnnotatedDemo:
     """One demo with progress annotations at segment boundaries.
@@ -110,6 +112,8 @@ class AnnotatedDemo:
     def n_states(self) -> int: ...
     @property
     def final_progress(self) -> float: ...
+    def arrays(self) -> tuple[_F32, npt.NDArray[np.int64], _F32]:
+        """The validated ``(states, boundaries, progress)`` as float32, int64 and float32 copies."""
 
 class Trainer:
     """Owns a RewardNet, two Adam states (discriminator, shaping), the normaliser and a seeded RNG.
@@ -121,12 +125,22 @@ class Trainer:
 
     def __init__(
         self, obs_dim: int, config: TrainerConfig | None = None, obs_keys: Sequence[str] | None = None
-    ) -> None: ...
+    ) -> None:
+        """A fresh trainer.
+
+        The core reads ``config.core_json()`` and refuses, by name, a missing, unknown or mistyped field
+        (ConfigError), then checks every value's range.
+        """
     @property
     def obs_dim(self) -> int: ...
     @property
     def config(self) -> TrainerConfig:
-        """A copy of the config the trainer was built with."""
+        """A copy of the config the trainer was built with.
+
+        The core fields as the core holds them (float32 values), the Python-only fields (``backend``,
+        ``device``) as given. A trainer file stores the core fields only, so after :meth:`load` the
+        Python-only ones are at their defaults.
+        """
     @property
     def n_annotated(self) -> int:
         """Number of annotated demos held (the dataset's and the online ones)."""
@@ -183,3 +197,27 @@ class Trainer:
     @staticmethod
     def load(path: str | PathLike[str]) -> Trainer:
         """Restore a trainer saved by :meth:`save`, bit for bit (weights, moments, normaliser, RNG)."""
+
+    # The torch backend (phirl_gym.torch_backend) computes in torch and keeps the rest in a core trainer.
+    @property
+    def adam_steps(self) -> tuple[int, int]:
+        """Steps taken so far by the discriminator and the shaping Adam optimisers."""
+    def sample_demo_indices(self) -> list[int]:
+        """Demo indices of one sampled shaping step, drawn as ``train_round`` draws them (advances the RNG).
+
+        Empty when the trainer holds no demos.
+        """
+    def sample_minibatch_indices(self, n: int) -> list[int] | None:
+        """Rows of one discriminator minibatch of ``n`` transitions, drawn as ``train_round`` draws them.
+
+        None (and no draw) when the step uses the whole set (``disc_batch_size`` 0 or >= ``n``).
+        """
+    def load_state_dict(
+        self, state: Mapping[str, npt.ArrayLike], adam_steps: tuple[int, int], n_rounds: int
+    ) -> None:
+        """Replace the tensors, the Adam step counts ``(disc, shape)`` and the round count.
+
+        ``state`` must hold every tensor :meth:`state_dict` names and no other. Raises ShapeError for a
+        tensor of another shape and InvalidValueError for a missing or unknown tensor, a non-finite value
+        or a negative variance; then nothing has changed.
+        """

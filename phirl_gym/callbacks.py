@@ -1,108 +1,45 @@
 """SB3 callbacks running one round of PHIRL's Algorithm 1 alongside PPO or SAC.
 
-Hook order (SB3 2.x):
+:class:`PHIRLCallback` holds what both share (the trainer, the demonstrations, the bookkeeping and the
+metrics); each algorithm has its own callback for its own hook:
 
-- PPO (on-policy): the rollout is collected with the current learned reward (through
-  :class:`~phirl_gym.wrappers.PHIRLVecReward`); in ``_on_rollout_end`` the callback runs the
+- :class:`PPOPHIRLCallback` (on-policy): the rollout is collected with the current learned reward
+  (through :class:`~phirl_gym.wrappers.PHIRLVecReward`); in ``_on_rollout_end`` it runs the
   discriminator steps on demonstration and fresh policy transitions, then the shaping steps, then
   rewrites the rollout buffer's rewards with the updated net and recomputes returns and advantages, so
   PPO's update uses the updated reward.
-- SAC (off-policy): every ``update_every`` env steps (``_on_step``) a round runs on the most recent
-  policy transitions of the replay buffer; :class:`PHIRLReplayBuffer` computes rewards at sample time
-  with the current net, so stored rewards never go stale.
+- :class:`SACPHIRLCallback` (off-policy): every ``update_every`` env steps (``_on_step``) a round runs on
+  the most recent policy transitions of the replay buffer; :class:`~phirl_gym.replay.PHIRLReplayBuffer`
+  computes rewards at sample time with the current net, so stored rewards never go stale.
 
 ``log π(a|s)`` of demonstration and policy actions comes from the current policy; for SAC the actions are
-clipped to ``±(1 - 1e-3)`` first (a tanh-squashed policy gives -inf at the bounds).
+clipped to ``±(1 - 1e-3)`` first (a tanh-squashed density is extreme at the bounds).
 """
 
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.type_aliases import ReplayBufferSamples
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-from phirl_gym._core import Trainer, Transitions
+from phirl_gym._core import Transitions
+from phirl_gym.expert import ExpertData
+from phirl_gym.replay import PHIRLReplayBuffer
+from phirl_gym.trainer import Trainer
 from phirl_gym.wrappers import PHIRLVecReward, StepRecord
 
 SAC_ACTION_CLIP = 1.0 - 1e-3
 
 
-@dataclass
-class ExpertData:
-    """Demonstration transitions as flat float32 arrays.
-
-    ``terminated`` is 0 everywhere for tasks like Lift that end only by time limit.
-    """
-
-    obs: np.ndarray
-    actions: np.ndarray
-    next_obs: np.ndarray
-    terminated: np.ndarray
-
-    def __post_init__(self) -> None:
-        self.obs = np.ascontiguousarray(self.obs, np.float32)
-        self.next_obs = np.ascontiguousarray(self.next_obs, np.float32)
-        self.actions = np.ascontiguousarray(self.actions, np.float32)
-        self.terminated = np.ascontiguousarray(self.terminated, np.float32)
-
-    def __len__(self) -> int:
-        return len(self.obs)
-
-    @classmethod
-    def from_dataset(cls, dataset: Any, obs_keys: list[str] | None = None) -> ExpertData:
-        """Every transition of a :class:`~phirl_gym.data.RobomimicDataset`.
-
-        ``terminated`` is 0: the tasks here end only by time limit.
-        """
-        obs = np.concatenate([dataset.flat_obs(d, obs_keys) for d in dataset.demos])
-        next_obs = np.concatenate([dataset.flat_next_obs(d, obs_keys) for d in dataset.demos])
-        actions = np.concatenate([d.actions for d in dataset.demos])
-        return cls(obs, actions, next_obs, np.zeros(len(obs), np.float32))
-
-
-class RunningStd:
-    """Running standard deviation of a scalar stream (for reward normalisation)."""
-
-    def __init__(self) -> None:
-        self.count, self.mean, self.m2 = 0.0, 0.0, 0.0
-
-    def update(self, x: np.ndarray) -> None:
-        """Merge a batch (Chan et al.)."""
-        n = float(x.size)
-        if n == 0:
-            return
-        mean_b, var_b = float(x.mean()), float(x.var())
-        delta, total = mean_b - self.mean, self.count + n
-        self.m2 += var_b * n + delta * delta * self.count * n / total
-        self.mean += delta * n / total
-        self.count = total
-
-    @property
-    def std(self) -> float:
-        """Standard deviation so far (1 before any data)."""
-        return float(np.sqrt(self.m2 / self.count + 1e-8)) if self.count > 0 else 1.0
-
-    def state(self) -> list[float]:
-        """Serialisable state."""
-        return [self.count, self.mean, self.m2]
-
-    def load(self, state: list[float]) -> None:
-        """Restore :meth:`state`."""
-        self.count, self.mean, self.m2 = state
-
-
 def policy_log_prob(model: PPO | SAC, obs: np.ndarray, actions: np.ndarray, chunk: int = 4096) -> np.ndarray:
     """``log π(a|s)`` under the model's current policy, in chunks, without gradients."""
     out = []
-    policy = model.policy
     with torch.no_grad():
         for start in range(0, len(obs), chunk):
             o = torch.as_tensor(obs[start : start + chunk], device=model.device)
@@ -113,95 +50,50 @@ def policy_log_prob(model: PPO | SAC, obs: np.ndarray, actions: np.ndarray, chun
                 dist = model.actor.action_dist.proba_distribution(mean, log_std)
                 out.append(dist.log_prob(a).cpu().numpy())
             else:
-                _, log_prob, _ = policy.evaluate_actions(o, a)
+                _, log_prob, _ = model.policy.evaluate_actions(o, a)
                 out.append(log_prob.cpu().numpy())
     return np.concatenate(out).astype(np.float32)
 
 
-class PHIRLReplayBuffer(ReplayBuffer):
-    """A replay buffer whose sampled rewards come from the live reward net, never from storage.
-
-    Set :attr:`reward_source` (a :class:`~phirl_gym.Trainer`) after the model is built; until then the
-    stored rewards are returned. ``reward_kind`` is ``"f"`` (default) or ``"g"``.
-    """
-
-    reward_source: Trainer | None = None
-    reward_kind: str = "f"
-
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        samples = super()._get_samples(batch_inds, env)
-        if self.reward_source is None:
-            return samples
-        obs = samples.observations.cpu().numpy()
-        next_obs = samples.next_observations.cpu().numpy()
-        terminated = samples.dones.cpu().numpy().reshape(-1)
-        if self.reward_kind == "g":
-            rewards = self.reward_source.reward(obs)
-        else:
-            rewards = self.reward_source.shaped(obs, next_obs, terminated)
-        return samples._replace(rewards=torch.as_tensor(rewards.reshape(-1, 1), device=self.device))
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state.pop("reward_source", None)  # the trainer is saved on its own (safetensors)
-        return state
-
-
 class PHIRLCallback(BaseCallback):
-    """Runs PHIRL (or AIRL: a trainer whose shaping weights are all 0) alongside an SB3 PPO or SAC model.
+    """What the PPO and SAC callbacks share: the trainer, the demonstrations, bookkeeping and metrics.
 
     The model's env must be wrapped in :class:`~phirl_gym.wrappers.PHIRLVecReward` fed by the same
-    ``trainer``; for SAC use ``replay_buffer_class=PHIRLReplayBuffer`` (the callback connects it).
+    ``trainer``. Use :class:`PPOPHIRLCallback` or :class:`SACPHIRLCallback` (or :meth:`for_model`).
 
     Args:
-        trainer: The PHIRL trainer (annotated demos already added for PHIRL).
+        trainer: The PHIRL trainer (annotated demos already added for PHIRL; shaping weights 0 for AIRL).
         expert: Demonstration transitions for the discriminator.
-        update_every: SAC only: env steps between rounds.
-        policy_window: SAC only: how many recent replay transitions form a round's policy set.
-        normalize_reward: PPO only: divide the relabelled rewards by their running std (default on).
-        seed: Seed of the callback's demonstration subsampling.
+        seed: Seed of the callback's demonstration and policy subsampling.
         verbose: SB3 verbosity.
     """
 
-    def __init__(
-        self,
-        trainer: Trainer,
-        expert: ExpertData,
-        update_every: int = 1000,
-        policy_window: int = 5000,
-        normalize_reward: bool = True,
-        seed: int = 0,
-        verbose: int = 0,
-    ) -> None:
+    algorithm: type[BaseAlgorithm] = BaseAlgorithm
+
+    def __init__(self, trainer: Trainer, expert: ExpertData, seed: int = 0, verbose: int = 0) -> None:
         super().__init__(verbose)
         if len(expert) == 0:
             raise ValueError("PHIRLCallback needs at least one demonstration transition")
-        self.trainer = trainer
-        self.expert = expert
-        self.update_every = update_every
-        self.policy_window = policy_window
-        self.normalize_reward = normalize_reward
+        self.trainer, self.expert = trainer, expert
         self.rng = np.random.default_rng(seed)
-        self.reward_std = RunningStd()
         self.history: list[dict[str, float]] = []
         self.successes: collections.deque[float] = collections.deque(maxlen=100)
         self._episode_success: np.ndarray | None = None
-        self._last_round_step = 0
-        self.expert_rows = 0
-        """SAC: replay rows at the start of the buffer that hold demonstrations (never policy samples)."""
 
-    # ------------------------------------------------------------------------------------ plumbing
+    @staticmethod
+    def for_model(model: BaseAlgorithm, trainer: Trainer, expert: ExpertData, **kwargs: Any) -> PHIRLCallback:
+        """The callback for ``model``'s algorithm (PPO or SAC), built with ``kwargs``."""
+        for cls in (PPOPHIRLCallback, SACPHIRLCallback):
+            if isinstance(model, cls.algorithm):
+                return cls(trainer, expert, **kwargs)
+        raise TypeError(f"PHIRL supports PPO and SAC, got {type(model).__name__}")
 
     def _init_callback(self) -> None:
+        if not isinstance(self.model, self.algorithm):
+            raise TypeError(
+                f"{type(self).__name__} drives {self.algorithm.__name__}, got {type(self.model).__name__}"
+            )
         self.venv = self._find_reward_wrapper()
-        if isinstance(self.model, SAC):
-            buffer = self.model.replay_buffer
-            if not isinstance(buffer, PHIRLReplayBuffer):
-                raise TypeError("SAC with PHIRLCallback needs replay_buffer_class=PHIRLReplayBuffer")
-            buffer.reward_source = self.trainer
-            buffer.reward_kind = self.venv.reward_kind
-        elif not isinstance(self.model, PPO):
-            raise TypeError(f"PHIRLCallback supports PPO and SAC, got {type(self.model).__name__}")
 
     def _find_reward_wrapper(self) -> PHIRLVecReward:
         env = self.model.get_env()
@@ -247,57 +139,131 @@ class PHIRLCallback(BaseCallback):
                 self.logger.record(f"phirl/{key}", value)
         self.history.append(metrics)
 
-    # ----------------------------------------------------------------------------------------- PPO
-
     def _on_step(self) -> bool:
-        if isinstance(self.model, SAC):
-            due = self.num_timesteps - self._last_round_step >= self.update_every
-            buffer = self.model.replay_buffer
-            if due and (buffer.full or buffer.pos > self.expert_rows):
-                self._sac_round()
         return True
 
+    def state(self) -> dict[str, Any]:
+        """Picklable state for checkpoints (the trainer is saved separately)."""
+        return {
+            "rng": self.rng.bit_generator.state,
+            "successes": list(self.successes),
+            "episode_success": None if self._episode_success is None else self._episode_success.tolist(),
+            "history": self.history,
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state`."""
+        self.rng.bit_generator.state = state["rng"]
+        self.successes = collections.deque(state["successes"], maxlen=100)
+        flags = state["episode_success"]
+        self._episode_success = None if flags is None else np.array(flags, bool)
+        self.history = list(state["history"])
+
+
+class PPOPHIRLCallback(PHIRLCallback):
+    """One PHIRL round per PPO rollout, then the rollout is relabelled with the updated reward.
+
+    Args:
+        trainer: The PHIRL trainer.
+        expert: Demonstration transitions for the discriminator.
+        normalize_reward: Divide the relabelled rewards by their running std.
+        seed: Seed of the demonstration subsampling.
+        verbose: SB3 verbosity.
+    """
+
+    algorithm = PPO
+
+    def __init__(
+        self,
+        trainer: Trainer,
+        expert: ExpertData,
+        normalize_reward: bool = True,
+        seed: int = 0,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(trainer, expert, seed, verbose)
+        self.normalize_reward = normalize_reward
+        self.reward_stats = RunningMeanStd(shape=())
+
     def _on_rollout_end(self) -> None:
-        if not isinstance(self.model, PPO):
-            return
         buffer = self.model.rollout_buffer
         records = self.venv.pop_records()[-buffer.buffer_size :]
         if len(records) != buffer.buffer_size:
             raise RuntimeError(f"expected {buffer.buffer_size} recorded steps, got {len(records)}")
         stats = self._bookkeeping(records)
-        obs = np.stack([r.obs for r in records])  # (n_steps, n_envs, D)
-        next_obs = np.stack([r.next_obs for r in records])
-        terminated = np.stack([r.terminated for r in records])
-        emitted = buffer.rewards.copy()
+        obs = np.stack([r.obs for r in records]).reshape(-1, buffer.obs_shape[0])  # (n_steps * n_envs, D)
+        next_obs = np.stack([r.next_obs for r in records]).reshape(obs.shape)
+        terminated = np.stack([r.terminated for r in records]).reshape(-1)
         old = np.stack([r.learned_reward for r in records])
-        flat = (-1, obs.shape[-1])
-        policy = Transitions(
-            obs.reshape(flat), next_obs.reshape(flat), terminated.reshape(-1), buffer.log_probs.reshape(-1)
-        )
+        policy = Transitions(obs, next_obs, terminated, buffer.log_probs.reshape(-1))
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
-        new = self.trainer.shaped(obs.reshape(flat), next_obs.reshape(flat), terminated.reshape(-1))
-        new = new.reshape(old.shape)
+        new = self.trainer.shaped(obs, next_obs, terminated).reshape(old.shape)
         if self.normalize_reward:
-            self.reward_std.update(new)
-            new = new / self.reward_std.std
+            self.reward_stats.update(new.reshape(-1))
+            new = new / np.sqrt(self.reward_stats.var + 1e-8)
         # Keep SB3's time-limit bootstrap (γ·V(terminal obs)) that collect_rollouts added to the reward.
-        buffer.rewards[:] = emitted - old + new
+        buffer.rewards[:] = buffer.rewards - old + new
         buffer.compute_returns_and_advantage(last_values=self.locals["values"], dones=self.locals["dones"])
         self._log({**metrics, **stats, "relabelled_reward_mean": float(new.mean())})
 
-    # ----------------------------------------------------------------------------------------- SAC
+    def state(self) -> dict[str, Any]:
+        """:meth:`PHIRLCallback.state` and the reward statistics."""
+        stats = self.reward_stats
+        return {**super().state(), "reward_stats": [float(stats.mean), float(stats.var), float(stats.count)]}
 
-    def _sac_round(self) -> None:
-        buffer: PHIRLReplayBuffer = self.model.replay_buffer
-        end = buffer.pos  # the next write position: the newest transition is end - 1
-        # Until the buffer wraps, rows [0, expert_rows) are demonstrations, not policy transitions.
-        start = end - self.policy_window if buffer.full else max(end - self.policy_window, self.expert_rows)
-        steps = (np.arange(start, end) % buffer.buffer_size).astype(np.int64)
-        env_idx = np.arange(buffer.n_envs)
-        obs = buffer.observations[steps][:, env_idx].reshape(-1, buffer.obs_shape[0])
-        next_obs = buffer.next_observations[steps][:, env_idx].reshape(-1, buffer.obs_shape[0])
-        actions = buffer.actions[steps][:, env_idx].reshape(-1, buffer.action_dim)
-        terminated = (buffer.dones[steps] * (1 - buffer.timeouts[steps])).reshape(-1)
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state`."""
+        super().load_state(state)
+        self.reward_stats.mean, self.reward_stats.var, self.reward_stats.count = state["reward_stats"]
+
+
+class SACPHIRLCallback(PHIRLCallback):
+    """A PHIRL round every ``update_every`` SAC env steps on the replay buffer's recent policy transitions.
+
+    The model must use ``replay_buffer_class=PHIRLReplayBuffer``; the callback connects the buffer to the
+    trainer, so every sampled batch gets the current learned reward.
+
+    Args:
+        trainer: The PHIRL trainer.
+        expert: Demonstration transitions for the discriminator.
+        update_every: Env steps between rounds.
+        policy_window: How many recent replay rows a round's policy set is drawn from.
+        seed: Seed of the demonstration and policy subsampling.
+        verbose: SB3 verbosity.
+    """
+
+    algorithm = SAC
+
+    def __init__(
+        self,
+        trainer: Trainer,
+        expert: ExpertData,
+        update_every: int,
+        policy_window: int,
+        seed: int = 0,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(trainer, expert, seed, verbose)
+        self.update_every, self.policy_window = update_every, policy_window
+        self._last_round_step = 0
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        buffer = self.model.replay_buffer
+        if not isinstance(buffer, PHIRLReplayBuffer):
+            raise TypeError("SAC with PHIRL needs replay_buffer_class=PHIRLReplayBuffer")
+        buffer.reward_source, buffer.reward_kind = self.trainer, self.venv.reward_kind
+
+    def _on_step(self) -> bool:
+        due = self.num_timesteps - self._last_round_step >= self.update_every
+        if due and self.model.replay_buffer.n_policy_rows() > 0:
+            self._round()
+        return True
+
+    def _round(self) -> None:
+        obs, next_obs, actions, terminated = self.model.replay_buffer.recent_policy_transitions(
+            self.policy_window
+        )
         n = min(len(obs), self._round_size())
         pick = self.rng.choice(len(obs), size=n, replace=False)
         obs, next_obs, actions, terminated = obs[pick], next_obs[pick], actions[pick], terminated[pick]
@@ -307,25 +273,21 @@ class PHIRLCallback(BaseCallback):
         self._last_round_step = self.num_timesteps
         self._log({**metrics, **stats})
 
-    # ---------------------------------------------------------------------------------- checkpoints
-
     def state(self) -> dict[str, Any]:
-        """JSON-serialisable state for checkpoints (the trainer is saved separately)."""
-        return {
-            "rng": self.rng.bit_generator.state,
-            "reward_std": self.reward_std.state(),
-            "successes": list(self.successes),
-            "episode_success": None if self._episode_success is None else self._episode_success.tolist(),
-            "last_round_step": self._last_round_step,
-            "history": self.history,
-        }
+        """:meth:`PHIRLCallback.state` and the step of the last round."""
+        return {**super().state(), "last_round_step": self._last_round_step}
 
     def load_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state`."""
-        self.rng.bit_generator.state = state["rng"]
-        self.reward_std.load(state["reward_std"])
-        self.successes = collections.deque(state["successes"], maxlen=100)
-        flags = state["episode_success"]
-        self._episode_success = None if flags is None else np.array(flags, bool)
+        super().load_state(state)
         self._last_round_step = int(state["last_round_step"])
-        self.history = list(state["history"])
+
+
+__all__ = [
+    "ExpertData",
+    "PHIRLCallback",
+    "PHIRLReplayBuffer",
+    "PPOPHIRLCallback",
+    "SACPHIRLCallback",
+    "policy_log_prob",
+]

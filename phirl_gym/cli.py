@@ -11,7 +11,10 @@ Subcommands:
   (:func:`phirl_gym.data.inspect.describe`).
 * ``phirl train ...``, ``phirl evaluate RUN``, ``phirl compare RUN_A RUN_B``: learn a PHIRL/AIRL reward and
   policy, evaluate it with the paper's protocol, compare two runs (:mod:`phirl_gym.train`,
-  :mod:`phirl_gym.evaluate`).
+  :mod:`phirl_gym.evaluate`). ``phirl train``'s options are built from the fields of
+  :class:`~phirl_gym.settings.RunConfig` (each scalar field is a ``--kebab-case`` flag, help from its
+  docstring); ``--config`` (a JSON file, or an inline object starting with ``{``) sets any field, and a
+  flag wins over it only when given.
 * ``phirl demo``: the whole pipeline on a built-in default (:mod:`phirl_gym.demo`).
 
 Bad input (a missing or corrupt file, a field out of range, a bad option) ends with one line on stderr
@@ -21,13 +24,29 @@ that names the file and the field, and exit code 2; never a traceback.
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
+import inspect
+import itertools
+import json
 import os
 import sys
+import textwrap
+import types
+import typing
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from phirl_gym.errors import ConfigError, PhirlError
+
+if TYPE_CHECKING:
+    from phirl_gym.settings import RunConfig
+
+#: RunConfig fields that ``phirl train`` needs from a flag or ``--config``.
+_REQUIRED_FIELDS = ("env", "dataset")
+#: Metavars of the RunConfig flags that name files; numbers show ``N``, other text the field's name.
+_METAVARS = {"dataset": "FILE", "annotations": "FILE|DIR", "filter_key": "KEY"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -44,29 +63,121 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass (the string literal under each field), by field name."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError, SyntaxError):  # no source (frozen app): flags without help text
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs = {}
+    for node, after in itertools.pairwise(body):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+def _scalar_type(hint: Any) -> type | None:
+    """``str``/``int``/``float``/``bool`` for a field annotated so (or optional so), else None."""
+    options = [arg for arg in typing.get_args(hint) if arg is not type(None)] or [hint]
+    if typing.get_origin(hint) not in (None, typing.Union, types.UnionType) or len(options) != 1:
+        return None
+    return options[0] if options[0] in (str, int, float, bool) else None
+
+
+def _field_help(field: dataclasses.Field[Any], doc: str) -> str:
+    text = doc.replace("``", "")
+    if field.name in _REQUIRED_FIELDS:
+        text = text.rstrip(".") + " (required: here or in --config)."
+    elif field.default not in (dataclasses.MISSING, None, ""):
+        text = text.rstrip(".") + f" (default: {field.default})."
+    return text.replace("%", "%%")
+
+
+def _add_run_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One ``--kebab-case`` flag per scalar RunConfig field, default None meaning "not given"."""
+    from phirl_gym.settings import RunConfig
+
+    group = parser.add_argument_group(
+        "run config",
+        "the scalar fields of phirl_gym.settings.RunConfig; every field (trainer and algo_kwargs too) can "
+        "also be set with --config, and a flag wins only when it is given",
+    )
+    hints = typing.get_type_hints(RunConfig)
+    docs = _field_docs(RunConfig)
+    for field in dataclasses.fields(RunConfig):
+        kind = _scalar_type(hints[field.name])
+        if kind is None:
+            continue
+        flag = "--" + field.name.replace("_", "-")
+        text = _field_help(field, docs.get(field.name, ""))
+        if kind is bool:
+            group.add_argument(
+                flag, dest=field.name, action=argparse.BooleanOptionalAction, default=None, help=text
+            )
+        else:
+            metavar = _METAVARS.get(field.name, "N" if kind in (int, float) else field.name.upper())
+            group.add_argument(flag, dest=field.name, type=kind, default=None, metavar=metavar, help=text)
+
+
+def _config_fields(value: str | None) -> dict[str, Any]:
+    """The fields given by ``--config`` (a JSON object, inline or in a file), their types checked.
+
+    Raises:
+        ConfigError: Unreadable file, invalid JSON, not an object, unknown field or wrong type, naming the
+            file (or ``--config`` for inline JSON) and the field.
+    """
+    from phirl_gym.settings import RunConfig
+
+    if value is None:
+        return {}
+    inline = value.lstrip().startswith("{")
+    source = "--config" if inline else value
+    try:
+        data = json.loads(value if inline else Path(value).read_text())
+    except OSError as err:
+        raise ConfigError(f"{source}: cannot read the config file ({err.strerror or err})") from None
+    except ValueError as err:  # JSONDecodeError, or bytes that are not UTF-8
+        raise ConfigError(f"{source}: not valid JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{source}: must hold a JSON object of run config fields, got {type(data).__name__}"
+        )
+    try:
+        RunConfig.from_dict(data)
+    except ConfigError as err:
+        raise ConfigError(f"{source}: {err}") from None
+    return data
+
+
+def run_config(args: argparse.Namespace) -> RunConfig:
+    """The run config of parsed ``phirl train`` arguments: ``--config``'s fields, then the flags given.
+
+    Raises:
+        ConfigError: A bad ``--config`` (see :func:`_config_fields`), or no env given anywhere.
+    """
+    from phirl_gym.settings import RunConfig
+
+    fields = _config_fields(args.config)
+    for field in dataclasses.fields(RunConfig):
+        if getattr(args, field.name, None) is not None:
+            fields[field.name] = getattr(args, field.name)
+    if "env" not in fields:  # a missing dataset is refused by RunConfig.validate()
+        raise ConfigError('--env: required (give the flag or "env" in --config)')
+    return RunConfig.from_dict(fields)
+
+
 def _train(args: argparse.Namespace) -> int:
-    import json
+    import phirl_gym.train
 
-    from phirl_gym.train import RunConfig, train
-
-    overrides = json.loads(Path(args.config).read_text()) if args.config else {}
-    if not isinstance(overrides, dict):
-        raise ConfigError(f"{args.config}: must hold a JSON object of run config fields")
-    given = {
-        "env": args.env,
-        "dataset": args.dataset,
-        "annotations": args.annotations or "",
-        "method": args.method,
-        "algo": args.algo,
-        "timesteps": args.timesteps,
-        "seed": args.seed,
-        "n_envs": args.n_envs,
-    }
-    for name in ("checkpoint_every", "online_every"):
-        if getattr(args, name) is not None:
-            given[name] = getattr(args, name)
-    config = RunConfig.from_dict({**overrides, **given})
-    run = train(config, args.out, resume=args.resume, progress=not args.no_progress)
+    config = run_config(args)
+    run = phirl_gym.train.train(config, args.out, resume=args.resume, progress=not args.no_progress)
     written = sorted(path.name for path in run.iterdir() if path.is_file())
     print(f"wrote {run}: {', '.join(written)}")
     return 0
@@ -167,26 +278,15 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(handler=_demo)
 
     train = sub.add_parser("train", help="learn a PHIRL (or AIRL) reward and a policy")
-    train.add_argument("--env", required=True, choices=["lift", "pointlift"])
-    train.add_argument("--dataset", required=True, metavar="FILE", help="robomimic .hdf5 demonstrations")
-    train.add_argument("--annotations", metavar="FILE", help="progress annotations (required for phirl)")
-    train.add_argument("--method", default="phirl", choices=["phirl", "airl"])
-    train.add_argument("--algo", default="sac", choices=["sac", "ppo"])
-    train.add_argument("--timesteps", type=int, default=30_000)
-    train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", required=True, metavar="runs/NAME", help="run directory")
-    train.add_argument("--n-envs", type=int, default=1)
-    train.add_argument("--config", metavar="FILE.json", help="run config fields (trainer, algo_kwargs, ...)")
-    train.add_argument("--checkpoint-every", type=int, default=None, metavar="N", help="env steps")
     train.add_argument(
-        "--online-every",
-        type=int,
-        default=None,
-        metavar="N",
-        help="annotate policy rollouts every N env steps (PHIRL's online step; 0: off)",
+        "--config",
+        metavar="FILE.json|JSON",
+        help='run config fields as a JSON object, in a file or inline (\'{"trainer": {"n_disc": 2}}\')',
     )
     train.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_run_config_flags(train)
     train.set_defaults(handler=_train)
 
     evaluate = sub.add_parser("evaluate", help="the paper's protocol: success and env reward over episodes")

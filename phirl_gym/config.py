@@ -1,14 +1,28 @@
-"""Configuration of the PHIRL reward trainer."""
+"""Configuration of the PHIRL reward trainer: the one definition of every trainer setting.
+
+:class:`TrainerConfig` holds the name, default and documentation of each setting. The Rust core reads its
+*core* fields (every field not marked :data:`PYTHON_ONLY`) from :meth:`TrainerConfig.core_json` into the
+serde struct ``TrainerConfig`` of ``rust/trainer.rs``, which requires every one of them and refuses any
+other by name. Adding a setting is one field here, plus (for a core field) the same field in the Rust
+struct where the core uses it.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from phirl_gym.errors import ConfigError
+
+#: ``metadata`` of a :class:`TrainerConfig` field the Rust core does not read (left out of
+#: :meth:`TrainerConfig.core_json`).
+PYTHON_ONLY: dict[str, Any] = {"core": False}
+
+#: The implementations that can run a trainer (:attr:`TrainerConfig.backend`).
+BACKENDS = ("rust", "torch")
 
 
 def check_fields(cls: type, data: dict[str, Any]) -> None:
@@ -22,8 +36,14 @@ def check_fields(cls: type, data: dict[str, Any]) -> None:
 class TrainerConfig:
     """Hyper-parameters of :class:`phirl_gym.Trainer` (reward net, optimisers, AIRL and shaping losses).
 
-    The Rust core reads these fields by name. ``method="airl"`` in the training loop is this config with
-    every shaping weight set to 0 (see :meth:`airl`).
+    The Rust core reads every field but the Python-only ones (``backend``, ``device``) by name, from
+    :meth:`core_json`. ``method="airl"`` in the training loop is this config with every shaping weight set
+    to 0 (see :meth:`airl`).
+
+    Raises:
+        ConfigError: ``backend`` is not one of :data:`BACKENDS`, or ``device`` is not a string or is set
+            to something other than ``"cpu"`` for the Rust backend. The other fields are checked (by name)
+            when a trainer is built from the config.
     """
 
     hidden: tuple[int, ...] = (256, 256)
@@ -69,6 +89,27 @@ class TrainerConfig:
     """A demo whose final progress is at least this counts as successful in eq. 8."""
     rank_margin: float = 0.0
     """Margin of the eq. 8 hinge."""
+    backend: str = field(default="rust", metadata=PYTHON_ONLY)
+    """Which implementation runs the trainer: ``"rust"`` (the core) or ``"torch"``."""
+    device: str = field(default="cpu", metadata=PYTHON_ONLY)
+    """Torch device of the torch backend (``"cpu"``, ``"cuda"``, ...); the Rust backend runs on the CPU."""
+
+    def __post_init__(self) -> None:
+        """Check the Python-only fields (the core checks its own when a trainer is built)."""
+        if self.backend not in BACKENDS:
+            choices = " or ".join(repr(b) for b in BACKENDS)
+            raise ConfigError(f"TrainerConfig.backend must be {choices}, got {self.backend!r}")
+        if not isinstance(self.device, str) or not self.device:
+            raise ConfigError(f"TrainerConfig.device must be a torch device name, got {self.device!r}")
+        if self.backend == "rust" and self.device != "cpu":
+            raise ConfigError(
+                f"TrainerConfig.device {self.device!r} needs backend 'torch' (the Rust backend runs on CPU)"
+            )
+
+    @classmethod
+    def core_fields(cls) -> tuple[str, ...]:
+        """Names of the fields the Rust core reads, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("core", True))
 
     @classmethod
     def airl(cls, **overrides: Any) -> TrainerConfig:
@@ -87,26 +128,41 @@ class TrainerConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainerConfig:
-        """Build from a dict, refusing unknown fields by name."""
+        """Build from a dict (such as :meth:`to_dict` or JSON gives), refusing unknown fields by name.
+
+        Lists become tuples where the field's default is a tuple; the values' types are checked, by
+        name, when a trainer is built.
+        """
         check_fields(cls, data)
         values = dict(data)
-        for key in ("hidden", "adam_betas"):
-            if key in values:
-                values[key] = tuple(values[key])
+        for f in dataclasses.fields(cls):
+            if isinstance(f.default, tuple) and isinstance(values.get(f.name), list):
+                values[f.name] = tuple(values[f.name])
         return cls(**values)
 
-    def to_json(self) -> str:
-        """The config as a JSON string (stored in trainer checkpoints).
+    def python_only(self) -> dict[str, Any]:
+        """The values of the fields the Rust core does not read (``backend``, ``device``)."""
+        core = set(self.core_fields())
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in core}
+
+    def core_json(self) -> str:
+        """The core fields as the JSON object the Rust core reads (and stores in trainer files).
 
         Raises:
-            ConfigError: a float field is NaN or infinite (JSON cannot hold it).
+            ConfigError: a float field is NaN or infinite, or a value JSON cannot hold (the field is named).
         """
-        data = self.to_dict()
+        data = {name: getattr(self, name) for name in self.core_fields()}
         for name, value in data.items():
             values = value if isinstance(value, (list, tuple)) else [value]
             if any(isinstance(v, float) and not math.isfinite(v) for v in values):
                 raise ConfigError(f"TrainerConfig.{name} must be finite, got {value}")
+            try:
+                json.dumps(value)
+            except TypeError:
+                raise ConfigError(
+                    f"TrainerConfig.{name} cannot be written as JSON: {value!r} ({type(value).__name__})"
+                ) from None
         return json.dumps(data, sort_keys=True)
 
 
-__all__ = ["TrainerConfig"]
+__all__ = ["BACKENDS", "PYTHON_ONLY", "TrainerConfig"]

@@ -34,7 +34,8 @@ from phirl_gym.data import atomic_path, load_annotations, read_robomimic
 from phirl_gym.data.annotate import annotate
 from phirl_gym.data.collect import collect
 from phirl_gym.evaluate import compare, evaluate_run, plot_learning_curves, plot_reward_along_demos
-from phirl_gym.train import RunConfig, train
+from phirl_gym.settings import RunConfig
+from phirl_gym.train import train
 
 
 @dataclass

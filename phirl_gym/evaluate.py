@@ -21,7 +21,7 @@ from scipy import stats
 from stable_baselines3 import PPO, SAC
 
 from phirl_gym.data import atomic_path
-from phirl_gym.data.operators import ENV_IDS
+from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
 
 

@@ -1,7 +1,8 @@
 """Wrappers that replace an environment's reward with a learned PHIRL reward.
 
-- :class:`PHIRLReward`: a gymnasium wrapper serving a fixed :class:`~phirl_gym.RewardNet` (deployment,
-  evaluation, reuse of a learned reward anywhere).
+- :class:`PHIRLReward`: a gymnasium wrapper serving a fixed :class:`~phirl_gym.RewardNet` or a saved
+  ``reward.safetensors`` (deployment, evaluation, reuse of a learned reward anywhere); its gymnasium spec
+  rebuilds it.
 - :class:`PHIRLVecReward`: an SB3 ``VecEnvWrapper`` used during training. It computes the rewards of all
   sub-environments in one Rust call per step from the live :class:`~phirl_gym.Trainer` (so the reward
   follows every update) and records the transitions the callbacks need.
@@ -11,15 +12,19 @@ Both keep the environment's own reward in ``info["env_reward"]``.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from phirl_gym._core import RewardNet, Trainer
+from phirl_gym._core import RewardNet
 from phirl_gym.errors import ShapeError
+from phirl_gym.trainer import Trainer
 
 RewardKind = Literal["f", "g"]
 RewardSource = RewardNet | Trainer
@@ -68,34 +73,85 @@ def learned_reward(
     raise ValueError(f"reward kind must be 'f' or 'g', got {kind!r}")
 
 
+RewardModel = RewardNet | str | os.PathLike[str]
+
+
+def load_reward_model(reward_model: RewardModel) -> RewardNet:
+    """The reward net itself, or the net of a model file (``reward.safetensors``) or of a run directory.
+
+    Raises:
+        ModelFileError: The file is missing, unreadable or not a model file (one line naming it).
+        TypeError: ``reward_model`` is neither a RewardNet nor a path.
+    """
+    if isinstance(reward_model, RewardNet):
+        return reward_model
+    if not isinstance(reward_model, (str, os.PathLike)):
+        raise TypeError(
+            f"reward_model must be a RewardNet or the path of a reward.safetensors file, got "
+            f"{type(reward_model).__name__}"
+        )
+    path = Path(reward_model)
+    return RewardNet.load(path / "reward.safetensors" if path.is_dir() else path)
+
+
 class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Replace the reward with a learned one: ``f(s, a, s')`` by default, ``g(s)`` with ``reward="g"``.
 
     The environment's reward goes to ``info["env_reward"]`` (kept if the env already sets it).
 
+    The wrapper's gymnasium spec records ``reward_model`` and ``reward``, so ``gym.make(env.spec)`` rebuilds
+    the wrapped env, and configs that name wrappers by import path and keyword arguments
+    (``"phirl_gym.wrappers:PHIRLReward"`` with ``{"reward_model": "runs/x/reward.safetensors"}``, as
+    gymnasium's ``additional_wrappers`` and rl-zoo's ``env_wrapper`` do) work. Given a path, the spec holds
+    the path (as a string) and survives ``spec.to_json()``; given a RewardNet, it holds a copy of the net,
+    which ``gym.make(spec)`` reuses in this process, but JSON cannot store it (save the net and pass its
+    path for that). ``gymnasium.make("phirl_gym/Lift-v0", reward_model=...)`` builds env and wrapper in
+    one call (:class:`phirl_gym.envs.EnvFactory`).
+
     Example:
-        >>> env = PHIRLReward(gym.make("phirl_gym/Lift-v0"), RewardNet.load("runs/x/reward.safetensors"))
+        >>> env = PHIRLReward(gym.make("phirl_gym/Lift-v0"), "runs/x/reward.safetensors")
         >>> obs, info = env.reset(seed=0)
         >>> obs, learned, terminated, truncated, info = env.step(env.action_space.sample())
 
     Args:
         env: The environment; its observations must be flat vectors of the model's ``obs_dim``.
-        reward_net: A fixed learned reward.
+        reward_model: A fixed learned reward: a :class:`~phirl_gym.RewardNet`, the path of its
+            ``reward.safetensors`` file, or a run directory of ``phirl train`` (its ``reward.safetensors``).
         reward: ``"f"`` (AIRL's shaped training reward) or ``"g"`` (the disentangled state reward).
 
     Raises:
+        ModelFileError: ``reward_model`` names a missing or unreadable file.
         ShapeError: the model's ``obs_dim`` or ``obs_keys`` do not match the environment.
     """
 
-    def __init__(self, env: gym.Env, reward_net: RewardNet, reward: RewardKind = "f") -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, reward=reward)
+    def __init__(self, env: gym.Env, reward_model: RewardModel, reward: RewardKind = "f") -> None:
+        # The spec records a path as a string (JSON-ready), a RewardNet by value (a copy).
+        recorded = os.fspath(reward_model) if isinstance(reward_model, os.PathLike) else reward_model
+        gym.utils.RecordConstructorArgs.__init__(self, reward_model=recorded, reward=reward)
         gym.Wrapper.__init__(self, env)
         if reward not in ("f", "g"):
             raise ValueError(f"reward must be 'f' or 'g', got {reward!r}")
-        check_compatible(reward_net, env.observation_space, _env_obs_keys(env))
-        self.reward_net = reward_net
+        self.reward_net = load_reward_model(reward_model)
+        check_compatible(self.reward_net, env.observation_space, _env_obs_keys(env))
         self.reward_kind: RewardKind = reward
         self._last_obs: np.ndarray | None = None
+        self._spec_is_the_envs = False
+
+    @classmethod
+    def from_entry_point(cls, env: gym.Env, reward_model: RewardModel, reward: RewardKind) -> PHIRLReward:
+        """The wrapper built by a registered id's entry point, whose kwargs already record the model.
+
+        Its spec is the env's (``reward_model`` is among the env kwargs), so rebuilding from the spec does
+        not wrap twice.
+        """
+        wrapper = cls(env, reward_model, reward)
+        wrapper._spec_is_the_envs = True
+        return wrapper
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The env's spec with this wrapper (its ``reward_model`` and ``reward``) added."""
+        return self.env.spec if self._spec_is_the_envs else super().spec
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset the env and remember the first observation."""
@@ -208,3 +264,16 @@ class PHIRLVecReward(VecEnvWrapper):
         """Return and forget the recorded steps."""
         records, self.records = self.records, []
         return records
+
+    def resume_state(self) -> dict[str, Any]:
+        """What a checkpoint needs to continue stepping: each sub-environment's and this wrapper's state.
+
+        The sub-environments must provide ``resume_state()`` (both phirl_gym envs do).
+        """
+        return {"envs": self.venv.env_method("resume_state"), "last_obs": self._last_obs}
+
+    def load_resume_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`resume_state` (after a reset, which gymnasium requires before stepping)."""
+        for i, env_state in enumerate(state["envs"]):
+            self.venv.env_method("load_resume_state", env_state, indices=[i])
+        self._last_obs = state["last_obs"]

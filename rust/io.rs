@@ -3,7 +3,8 @@
 //! Tensor names follow a torch `nn.Sequential` state dict (`reward.0.weight`, ..., `potential.0.weight`,
 //! ..., `obs_mean`, `obs_var`); metadata holds `format`, `format_version`, `gamma`, `hidden`, `obs_dim` and
 //! `obs_keys`. Trainer files add `obs_count`, the Adam moments (`disc_adam.m.<name>`, `disc_adam.v.<name>`,
-//! `shape_adam.m.<name>`, `shape_adam.v.<name>`) and metadata for the config, Adam steps, RNG and rounds.
+//! `shape_adam.m.<name>`, `shape_adam.v.<name>`) and metadata for the config (`trainer_config`: the core
+//! fields of `TrainerConfig` as a JSON object, see `TrainerConfig::to_json`), Adam steps, RNG and rounds.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -115,7 +116,11 @@ pub fn net_to_bytes(net: &RewardNet) -> Result<Vec<u8>> {
     serialize(&net_tensors(net), net_metadata(net, NET_FORMAT))
 }
 
-pub fn trainer_to_bytes(trainer: &Trainer) -> Result<Vec<u8>> {
+/// Metadata key of the Python-only config fields (`TrainerConfig.python_only()`, a JSON object): the core
+/// stores them without reading them, so that a file names the backend (and device) that saved it.
+pub const PYTHON_CONFIG_KEY: &str = "python_config";
+
+pub fn trainer_to_bytes(trainer: &Trainer, python_config: &str) -> Result<Vec<u8>> {
     let net = &trainer.net;
     let mut tensors = net_tensors(net);
     tensors.push(OwnedTensor {
@@ -130,7 +135,8 @@ pub fn trainer_to_bytes(trainer: &Trainer) -> Result<Vec<u8>> {
     }
     let mut meta = net_metadata(net, TRAINER_FORMAT);
     let rng = &trainer.rng;
-    meta.insert("trainer_config".into(), trainer.config.to_json());
+    meta.insert("trainer_config".into(), trainer.config.to_json()?);
+    meta.insert(PYTHON_CONFIG_KEY.into(), python_config.into());
     meta.insert("disc_adam_step".into(), trainer.disc_opt.adam.step.to_string());
     meta.insert("shape_adam_step".into(), trainer.shape_opt.adam.step.to_string());
     meta.insert("n_rounds".into(), trainer.n_rounds.to_string());
@@ -257,7 +263,8 @@ pub fn net_from_bytes(bytes: &[u8], source: &str) -> Result<RewardNet> {
     net_from_parsed(&Parsed::new(bytes, source)?, &[NET_FORMAT, TRAINER_FORMAT])
 }
 
-pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<Trainer> {
+/// The trainer, and the Python-only config fields stored with it (None in files written before they were).
+pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<(Trainer, Option<String>)> {
     let file = Parsed::new(bytes, source)?;
     let net = net_from_parsed(&file, &[TRAINER_FORMAT])?;
     let config = TrainerConfig::from_json(file.meta("trainer_config")?).map_err(|e| file_err!("{source}: {e}"))?;
@@ -287,7 +294,7 @@ pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<Trainer> {
     rng.set_stream(file.parse("rng_stream")?);
     rng.set_word_pos(file.parse("rng_word_pos")?);
     trainer.rng = rng;
-    Ok(trainer)
+    Ok((trainer, file.meta.get(PYTHON_CONFIG_KEY).cloned()))
 }
 
 fn parse_seed(hex: &str) -> Option<[u8; 32]> {
@@ -326,7 +333,9 @@ mod tests {
         let mut a = trainer_with_demos(8);
         let (e, p) = (random_batch(20, 3, &mut rng), random_batch(20, 3, &mut rng));
         a.train_round(&e, &p).expect("ok");
-        let mut b = trainer_from_bytes(&trainer_to_bytes(&a).expect("ok"), "mem").expect("ok");
+        let (mut b, python_config) =
+            trainer_from_bytes(&trainer_to_bytes(&a, r#"{"backend": "torch"}"#).expect("ok"), "mem").expect("ok");
+        assert_eq!(python_config.as_deref(), Some(r#"{"backend": "torch"}"#));
         b.demos = a.demos.clone();
         assert_eq!(b.net, a.net);
         assert_eq!(b.disc_opt, a.disc_opt);

@@ -274,6 +274,27 @@ impl Transitions {
     fn obs_dim(&self) -> usize {
         self.inner.obs_dim()
     }
+
+    /// The validated arrays as float32 copies `(obs, next_obs, terminated, log_pi)`, for backends that
+    /// compute outside the core.
+    #[allow(clippy::type_complexity)]
+    fn arrays<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (
+        Bound<'py, numpy::PyArray2<f32>>,
+        Bound<'py, numpy::PyArray2<f32>>,
+        Bound<'py, numpy::PyArray1<f32>>,
+        Bound<'py, numpy::PyArray1<f32>>,
+    ) {
+        let b = &self.inner;
+        (
+            b.obs.clone().into_pyarray(py),
+            b.next_obs.clone().into_pyarray(py),
+            b.terminated.clone().into_pyarray(py),
+            b.log_pi.clone().into_pyarray(py),
+        )
+    }
 }
 
 /// One demo with progress at its segment boundaries (see `_core.pyi`).
@@ -309,6 +330,20 @@ impl AnnotatedDemo {
     fn final_progress(&self) -> f32 {
         self.inner.final_progress()
     }
+
+    /// The validated arrays as copies `(states, boundaries, progress)`: float32, int64, float32.
+    #[allow(clippy::type_complexity)]
+    fn arrays<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, numpy::PyArray2<f32>>, Bound<'py, numpy::PyArray1<i64>>, Bound<'py, numpy::PyArray1<f32>>) {
+        let d = &self.inner;
+        (
+            d.states.clone().into_pyarray(py),
+            Array1::from_iter(d.boundaries.iter().map(|&b| b as i64)).into_pyarray(py),
+            Array1::from(d.progress.clone()).into_pyarray(py),
+        )
+    }
 }
 
 fn gradients_dict<'py>(py: Python<'py>, grads: &NetParams) -> PyResult<Bound<'py, PyDict>> {
@@ -321,6 +356,9 @@ fn gradients_dict<'py>(py: Python<'py>, grads: &NetParams) -> PyResult<Bound<'py
 #[pyclass(module = "phirl_gym._core")]
 pub struct Trainer {
     inner: CoreTrainer,
+    /// The Python-only fields of the config it was built with (`TrainerConfig.python_only()`), which the
+    /// core does not read; `config` gives them back as given (at their defaults after `load`).
+    python_only: Py<PyDict>,
 }
 
 #[pymethods]
@@ -338,9 +376,10 @@ impl Trainer {
             Some(c) => c.clone(),
             None => py.import("phirl_gym.config")?.getattr("TrainerConfig")?.call0()?,
         };
-        let json: String = config.call_method0("to_json")?.extract()?;
+        let json: String = config.call_method0("core_json")?.extract()?;
+        let python_only = config.call_method0("python_only")?.cast_into::<PyDict>()?.unbind();
         let config = TrainerConfig::from_json(&json).py()?;
-        Ok(Trainer { inner: CoreTrainer::new(obs_dim, config, obs_keys).py()? })
+        Ok(Trainer { inner: CoreTrainer::new(obs_dim, config, obs_keys).py()?, python_only })
     }
 
     #[getter]
@@ -350,7 +389,8 @@ impl Trainer {
 
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let data = py.import("json")?.call_method1("loads", (self.inner.config.to_json(),))?;
+        let data = py.import("json")?.call_method1("loads", (self.inner.config.to_json().py()?,))?;
+        data.call_method1("update", (self.python_only.bind(py),))?;
         py.import("phirl_gym.config")?.getattr("TrainerConfig")?.call_method1("from_dict", (data,))
     }
 
@@ -464,14 +504,26 @@ impl Trainer {
     }
 
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let python_config: String =
+            py.import("json")?.call_method1("dumps", (self.python_only.bind(py),))?.extract()?;
         let trainer = &self.inner;
-        py.detach(|| io::write_atomic(&path, &io::trainer_to_bytes(trainer)?)).py()
+        py.detach(|| io::write_atomic(&path, &io::trainer_to_bytes(trainer, &python_config)?)).py()
     }
 
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let bytes = py.detach(|| io::read_file(&path)).py()?;
-        Ok(Trainer { inner: io::trainer_from_bytes(&bytes, &path.display().to_string()).py()? })
+        let source = path.display().to_string();
+        let (inner, python_config) = io::trainer_from_bytes(&bytes, &source).py()?;
+        let python_only = match python_config {
+            None => PyDict::new(py), // a file written before the Python-only fields were stored
+            Some(text) => {
+                py.import("json")?.call_method1("loads", (text,)).and_then(|v| Ok(v.cast_into::<PyDict>()?)).map_err(
+                    |_| to_py_err(crate::file_err!("{source}: metadata 'python_config' is not a JSON object")),
+                )?
+            }
+        };
+        Ok(Trainer { inner, python_only: python_only.unbind() })
     }
 
     fn __repr__(&self) -> String {
@@ -482,6 +534,87 @@ impl Trainer {
             self.inner.n_annotated()
         )
     }
+
+    // The torch backend (phirl_gym/torch_backend) computes in torch and keeps everything else in a Rust
+    // trainer: config validation, initial weights, annotated demos, the RNG and the file format.
+
+    /// Steps taken so far by the discriminator and the shaping Adam optimisers.
+    #[getter]
+    fn adam_steps(&self) -> (u64, u64) {
+        (self.inner.disc_opt.adam.step, self.inner.shape_opt.adam.step)
+    }
+
+    /// Demo indices of one sampled shaping step, drawn exactly as `train_round` draws them.
+    fn sample_demo_indices(&mut self) -> Vec<usize> {
+        self.inner.sample_demos()
+    }
+
+    /// Rows of one discriminator minibatch of a set of `n` transitions, drawn exactly as `train_round`
+    /// draws them; None when the step uses the whole set.
+    fn sample_minibatch_indices(&mut self, n: usize) -> Option<Vec<usize>> {
+        self.inner.minibatch_indices(n)
+    }
+
+    /// Replace the state: every tensor of `state_dict()` (all required, no others), the Adam step counts
+    /// `(disc, shape)` and the round count. Nothing changes when any tensor is missing or malformed.
+    fn load_state_dict(&mut self, state: &Bound<'_, PyDict>, adam_steps: (u64, u64), n_rounds: u64) -> PyResult<()> {
+        let expected = self.state_dict(state.py())?;
+        if let Some(key) = state.keys().iter().find(|k| !expected.contains(k).unwrap_or(false)) {
+            return Err(to_py_err(CoreError::Value(format!("unknown tensor '{key}' in the state dict"))));
+        }
+        let mut trainer = self.inner.clone();
+        let net = &mut trainer.net;
+        fill_params_from_dict(state, "", &mut net.params)?;
+        let dim = [net.obs_dim];
+        net.norm.mean = Array1::from(state_tensor::<f32>(state, "obs_mean", &dim, "float32")?);
+        net.norm.var = Array1::from(state_tensor::<f32>(state, "obs_var", &dim, "float32")?);
+        if net.norm.var.iter().any(|&v| v < 0.0) {
+            return Err(to_py_err(CoreError::Value("tensor 'obs_var' has negative entries".into())));
+        }
+        net.norm.count = state_tensor::<f64>(state, "obs_count", &[1], "float64")?[0];
+        for (prefix, opt, step) in
+            [("disc_adam", &mut trainer.disc_opt, adam_steps.0), ("shape_adam", &mut trainer.shape_opt, adam_steps.1)]
+        {
+            fill_params_from_dict(state, &format!("{prefix}.m."), &mut opt.m)?;
+            fill_params_from_dict(state, &format!("{prefix}.v."), &mut opt.v)?;
+            opt.adam.step = step;
+        }
+        trainer.n_rounds = n_rounds;
+        self.inner = trainer;
+        Ok(())
+    }
+}
+
+/// The finite values of tensor `name` of a state dict, which must have exactly `shape`.
+fn state_tensor<T: numpy::Element + Copy + Into<f64>>(
+    state: &Bound<'_, PyDict>,
+    name: &str,
+    shape: &[usize],
+    dtype: &str,
+) -> PyResult<Vec<T>> {
+    let value = state
+        .get_item(name)?
+        .ok_or_else(|| to_py_err(CoreError::Value(format!("the state dict lacks tensor '{name}'"))))?;
+    let array = array_of::<T>(&value, name, shape.len(), dtype)?;
+    if array.shape() != shape {
+        let got = array.shape().to_vec();
+        return Err(to_py_err(CoreError::Shape(format!("tensor '{name}' has shape {got:?}, expected {shape:?}"))));
+    }
+    let values: Vec<T> = array.iter().copied().collect();
+    if let Some(v) = values.iter().find(|v| !(**v).into().is_finite()) {
+        let v: f64 = (*v).into();
+        return Err(to_py_err(CoreError::Value(format!("tensor '{name}' contains a non-finite value ({v})"))));
+    }
+    Ok(values)
+}
+
+/// Fills `into` (whose shapes are the expected ones) with the tensors named `prefix` + its names.
+fn fill_params_from_dict(state: &Bound<'_, PyDict>, prefix: &str, into: &mut NetParams) -> PyResult<()> {
+    let expected: Vec<(String, Vec<usize>)> = into.named_tensors().into_iter().map(|(n, s, _)| (n, s)).collect();
+    for ((name, shape), slot) in expected.iter().zip(into.slices_mut()) {
+        slot.copy_from_slice(&state_tensor::<f32>(state, &format!("{prefix}{name}"), shape, "float32")?);
+    }
+    Ok(())
 }
 
 #[pymodule]

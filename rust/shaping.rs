@@ -1,4 +1,4 @@
-//! The four progress-shaping losses (eq. 5-8, as made precise in ARCHITECTURE.md section 3).
+//! The four progress-shaping losses, eq. 5-8 (see docs/method.md, 'Progress shaping').
 //!
 //! A demo's states `s_0..s_T` carry progress `p_k` at boundaries `b_0 < … < b_K`. With `p̂ = p/100`,
 //! `Δp̂_k = p̂_k − p̂_{k−1}`, segment returns `G_k = Σ_{t=b_{k−1}}^{b_k−1} g(ŝ_t)` and `h_k = h(ŝ_{b_k})`:
@@ -8,11 +8,14 @@
 //! - `loss_rank = mean_{failed d} max(0, G(d) − min_{successful d'} G(d') + margin)`, 0 unless the step
 //!   holds both failed and successful demos (success: final progress ≥ threshold).
 
-use ndarray::{concatenate, Array1, Array2, ArrayView2, Axis};
+use std::ops::Range;
+
+use ndarray::{concatenate, s, Array1, Array2, ArrayView2, Axis};
 
 use crate::airl::{bce_with_logits, sigmoid};
 use crate::error::Result;
 use crate::reward::{check_finite, NetParams, RewardNet};
+use crate::trainer::TrainerConfig;
 use crate::{shape_err, value_err};
 
 /// An annotated demo, validated once when handed to the core.
@@ -77,18 +80,6 @@ impl Demo {
     }
 }
 
-/// Weights and constants of the shaping losses.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ShapingParams {
-    pub w_r: f32,
-    pub w_rr: f32,
-    pub w_phi: f32,
-    pub w_rank: f32,
-    pub progress_scale: f32,
-    pub success_threshold: f32,
-    pub rank_margin: f32,
-}
-
 /// Unweighted loss values and their weighted sum.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ShapingLosses {
@@ -99,136 +90,200 @@ pub struct ShapingLosses {
     pub total: f64,
 }
 
-/// Evaluates the shaping losses over `demos`; adds the gradient of the weighted sum to `grads`.
-pub fn shaping_loss(
-    net: &RewardNet,
-    demos: &[&Demo],
-    params: &ShapingParams,
-    grads: Option<&mut NetParams>,
-) -> Result<ShapingLosses> {
-    if demos.is_empty() {
-        return Err(value_err!("shaping needs at least one annotated demo"));
-    }
-    for demo in demos {
-        if demo.states.ncols() != net.obs_dim {
+/// Where one demo sits in the packed vectors: its segments (in `segment_rows`, `gains`, the segment
+/// returns) and its boundaries (in `levels`, the `h` rows).
+struct DemoSpan {
+    segments: Range<usize>,
+    boundaries: Range<usize>,
+}
+
+/// The demos of one shaping step packed for one forward pass per MLP: the `g` rows (every step of each
+/// demo's annotated span) and the `h` rows (every boundary state), each concatenated in demo order, with
+/// the annotations flattened alongside.
+struct PackedDemos<'a> {
+    demos: &'a [&'a Demo],
+    spans: Vec<DemoSpan>,
+    /// The rows of each segment in the packed `g` input.
+    segment_rows: Vec<Range<usize>>,
+    /// `Δp̂_k` of each segment.
+    gains: Vec<f32>,
+    /// `p̂` at each boundary.
+    levels: Vec<f32>,
+}
+
+impl<'a> PackedDemos<'a> {
+    fn new(net: &RewardNet, demos: &'a [&'a Demo]) -> Result<Self> {
+        if demos.is_empty() {
+            return Err(value_err!("shaping needs at least one annotated demo"));
+        }
+        if let Some(d) = demos.iter().find(|d| d.states.ncols() != net.obs_dim) {
             return Err(shape_err!(
                 "annotated demo states have width {} but the net expects {}",
-                demo.states.ncols(),
+                d.states.ncols(),
                 net.obs_dim
             ));
         }
-    }
-    let kappa = params.progress_scale;
-    // Rows fed to g (every step inside the annotated span) and to h (every boundary state).
-    let g_views: Vec<ArrayView2<f32>> =
-        demos.iter().map(|d| d.states.slice(ndarray::s![d.boundaries[0]..d.boundaries[d.n_segments()], ..])).collect();
-    let h_rows: Vec<Array2<f32>> = demos.iter().map(|d| d.states.select(Axis(0), &d.boundaries)).collect();
-    let h_views: Vec<ArrayView2<f32>> = h_rows.iter().map(|a| a.view()).collect();
-    let g_input = net.normalize(&concatenate(Axis(0), &g_views).map_err(|e| shape_err!("{e}"))?.view());
-    let h_input = net.normalize(&concatenate(Axis(0), &h_views).map_err(|e| shape_err!("{e}"))?.view());
-    let (g, g_cache) = net.params.reward.forward_train(g_input);
-    let (h, h_cache) = net.params.potential.forward_train(h_input);
-
-    // Segment returns G_k per demo, flattened; offsets into g, G and h per demo.
-    let mut seg_returns: Vec<f32> = Vec::new();
-    let mut seg_offset = Vec::with_capacity(demos.len());
-    let mut h_offset = Vec::with_capacity(demos.len());
-    let (mut g_pos, mut h_pos) = (0usize, 0usize);
-    let mut g_row_offset = Vec::with_capacity(demos.len());
-    for d in demos {
-        seg_offset.push(seg_returns.len());
-        h_offset.push(h_pos);
-        g_row_offset.push(g_pos);
-        for k in 1..=d.n_segments() {
-            let len = d.boundaries[k] - d.boundaries[k - 1];
-            seg_returns.push(g.slice(ndarray::s![g_pos..g_pos + len]).sum());
-            g_pos += len;
-        }
-        h_pos += d.boundaries.len();
-    }
-    let mut d_seg = vec![0.0f32; seg_returns.len()];
-    let mut d_h = Array1::<f32>::zeros(h.len());
-    let mut losses = ShapingLosses::default();
-
-    // eq. 5 and eq. 6 (segment pairs of one demo).
-    let (n_segments, n_seg_pairs, n_boundary_pairs) = demos.iter().fold((0usize, 0usize, 0usize), |acc, d| {
-        let k = d.n_segments();
-        (acc.0 + k, acc.1 + k * (k - 1) / 2, acc.2 + (k + 1) * k / 2)
-    });
-    for (d, demo) in demos.iter().enumerate() {
-        let p: Vec<f32> = demo.progress.iter().map(|p| p / 100.0).collect();
-        let dp: Vec<f32> = p.windows(2).map(|w| w[1] - w[0]).collect();
-        let returns = &seg_returns[seg_offset[d]..seg_offset[d] + dp.len()];
-        for k in 0..dp.len() {
-            let target = sigmoid(kappa * dp[k]);
-            losses.r += bce_with_logits(target, returns[k]) / n_segments as f64;
-            d_seg[seg_offset[d] + k] += params.w_r * (sigmoid(returns[k]) - target) / n_segments as f32;
-        }
-        for i in 0..dp.len() {
-            for j in i + 1..dp.len() {
-                let target = sigmoid(kappa * (dp[i] - dp[j]));
-                let x = returns[i] - returns[j];
-                losses.rr += bce_with_logits(target, x) / n_seg_pairs as f64;
-                let d_x = params.w_rr * (sigmoid(x) - target) / n_seg_pairs as f32;
-                d_seg[seg_offset[d] + i] += d_x;
-                d_seg[seg_offset[d] + j] -= d_x;
+        let mut packed =
+            PackedDemos { demos, spans: Vec::new(), segment_rows: Vec::new(), gains: Vec::new(), levels: Vec::new() };
+        let mut row = 0;
+        for d in demos {
+            let p: Vec<f32> = d.progress.iter().map(|p| p / 100.0).collect();
+            let (segments, boundaries) = (packed.gains.len(), packed.levels.len());
+            packed.spans.push(DemoSpan {
+                segments: segments..segments + d.n_segments(),
+                boundaries: boundaries..boundaries + p.len(),
+            });
+            packed.gains.extend(p.windows(2).map(|w| w[1] - w[0]));
+            packed.levels.extend(p);
+            for pair in d.boundaries.windows(2) {
+                packed.segment_rows.push(row..row + pair[1] - pair[0]);
+                row += pair[1] - pair[0];
             }
         }
-        // eq. 7 (boundary pairs of one demo).
-        let hs = h_offset[d];
-        for i in 0..p.len() {
-            for j in i + 1..p.len() {
-                let target = sigmoid(kappa * (p[j] - p[i]));
-                let x = h[hs + j] - h[hs + i];
-                losses.phi += bce_with_logits(target, x) / n_boundary_pairs as f64;
-                let d_x = params.w_phi * (sigmoid(x) - target) / n_boundary_pairs as f32;
-                d_h[hs + j] += d_x;
-                d_h[hs + i] -= d_x;
-            }
-        }
+        Ok(packed)
     }
 
-    // eq. 8: failed demos must earn less than the worst successful one.
-    let demo_return =
-        |d: usize| -> f32 { seg_returns[seg_offset[d]..seg_offset[d] + demos[d].n_segments()].iter().sum() };
+    /// Normalised input of `g`: the states of every segment, in order.
+    fn g_input(&self, net: &RewardNet) -> Result<Array2<f32>> {
+        let views: Vec<ArrayView2<f32>> =
+            self.demos.iter().map(|d| d.states.slice(s![d.boundaries[0]..d.boundaries[d.n_segments()], ..])).collect();
+        Ok(net.normalize(&concatenate(Axis(0), &views).map_err(|e| shape_err!("{e}"))?.view()))
+    }
+
+    /// Normalised input of `h`: every boundary state, in order.
+    fn h_input(&self, net: &RewardNet) -> Result<Array2<f32>> {
+        let rows: Vec<Array2<f32>> = self.demos.iter().map(|d| d.states.select(Axis(0), &d.boundaries)).collect();
+        let views: Vec<ArrayView2<f32>> = rows.iter().map(|a| a.view()).collect();
+        Ok(net.normalize(&concatenate(Axis(0), &views).map_err(|e| shape_err!("{e}"))?.view()))
+    }
+
+    /// Segment returns `G_k = Σ g(ŝ_t)` from the per-state `g`.
+    fn segment_returns(&self, g: &Array1<f32>) -> Vec<f32> {
+        self.segment_rows.iter().map(|rows| g.slice(s![rows.clone()]).sum()).collect()
+    }
+
+    /// The gradient with respect to every `g(ŝ_t)` from the one with respect to the segment returns
+    /// (`∂G_k/∂g_t = 1` for every step t of segment k).
+    fn spread(&self, d_returns: &[f32]) -> Array1<f32> {
+        let n = self.segment_rows.last().map_or(0, |rows| rows.end);
+        let mut d_g = Array1::<f32>::zeros(n);
+        for (rows, &d) in self.segment_rows.iter().zip(d_returns) {
+            d_g.slice_mut(s![rows.clone()]).fill(d);
+        }
+        d_g
+    }
+
+    /// The sum of the segment returns of demo `d`.
+    fn demo_return(&self, returns: &[f32], d: usize) -> f32 {
+        returns[self.spans[d].segments.clone()].iter().sum()
+    }
+}
+
+/// Index pairs `(i, j)`, `i < j`, of a range.
+fn pairs(range: &Range<usize>) -> impl Iterator<Item = (usize, usize)> + '_ {
+    range.clone().flat_map(move |i| (i + 1..range.end).map(move |j| (i, j)))
+}
+
+/// Eq. 5, `mean_k BCE(σ(κΔp̂_k), G_k)` over every segment; adds `weight ×` its gradient with respect to
+/// the segment returns to `d_returns`.
+fn loss_r(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_returns: &mut [f32]) -> f64 {
+    let n = returns.len();
+    let mut loss = 0.0;
+    for (k, (&gain, &x)) in packed.gains.iter().zip(returns).enumerate() {
+        let target = sigmoid(kappa * gain);
+        loss += bce_with_logits(target, x) / n as f64;
+        d_returns[k] += weight * (sigmoid(x) - target) / n as f32;
+    }
+    loss
+}
+
+/// Eq. 6, `mean BCE(σ(κ(Δp̂_i − Δp̂_j)), G_i − G_j)` over segment pairs i < j of one demo; adds
+/// `weight ×` its gradient with respect to the segment returns to `d_returns`.
+fn loss_rr(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_returns: &mut [f32]) -> f64 {
+    let n: usize = packed.spans.iter().map(|s| s.segments.len() * (s.segments.len() - 1) / 2).sum();
+    let (gains, mut loss) = (&packed.gains, 0.0);
+    for (i, j) in packed.spans.iter().flat_map(|s| pairs(&s.segments)) {
+        let target = sigmoid(kappa * (gains[i] - gains[j]));
+        let x = returns[i] - returns[j];
+        loss += bce_with_logits(target, x) / n as f64;
+        let d_x = weight * (sigmoid(x) - target) / n as f32;
+        d_returns[i] += d_x;
+        d_returns[j] -= d_x;
+    }
+    loss
+}
+
+/// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo; adds `weight ×`
+/// its gradient with respect to the boundary potentials to `d_h`.
+fn loss_phi(packed: &PackedDemos, h: &Array1<f32>, kappa: f32, weight: f32, d_h: &mut Array1<f32>) -> f64 {
+    let n: usize = packed.spans.iter().map(|s| s.boundaries.len() * (s.boundaries.len() - 1) / 2).sum();
+    let (levels, mut loss) = (&packed.levels, 0.0);
+    for (i, j) in packed.spans.iter().flat_map(|s| pairs(&s.boundaries)) {
+        let target = sigmoid(kappa * (levels[j] - levels[i]));
+        let x = h[j] - h[i];
+        loss += bce_with_logits(target, x) / n as f64;
+        let d_x = weight * (sigmoid(x) - target) / n as f32;
+        d_h[j] += d_x;
+        d_h[i] -= d_x;
+    }
+    loss
+}
+
+/// Eq. 8, `mean_{failed d} max(0, G(d) − min_{successful d'} G(d') + margin)`, 0 unless the step holds
+/// both outcomes; adds `weight ×` its gradient with respect to the segment returns to `d_returns`.
+fn loss_rank(packed: &PackedDemos, returns: &[f32], config: &TrainerConfig, d_returns: &mut [f32]) -> f64 {
+    let demos = packed.demos;
     let (successful, failed): (Vec<usize>, Vec<usize>) =
-        (0..demos.len()).partition(|&d| demos[d].final_progress() >= params.success_threshold);
-    if !successful.is_empty() && !failed.is_empty() {
-        let (worst_success, worst_return) = successful
-            .iter()
-            .map(|&d| (d, demo_return(d)))
-            .fold((successful[0], f32::INFINITY), |best, cur| if cur.1 < best.1 { cur } else { best });
-        for &f in &failed {
-            let hinge = demo_return(f) - worst_return + params.rank_margin;
-            if hinge > 0.0 {
-                losses.rank += hinge as f64 / failed.len() as f64;
-                let d_x = params.w_rank / failed.len() as f32;
-                for k in 0..demos[f].n_segments() {
-                    d_seg[seg_offset[f] + k] += d_x;
-                }
-                for k in 0..demos[worst_success].n_segments() {
-                    d_seg[seg_offset[worst_success] + k] -= d_x;
-                }
-            }
+        (0..demos.len()).partition(|&d| demos[d].final_progress() >= config.success_threshold);
+    if successful.is_empty() || failed.is_empty() {
+        return 0.0;
+    }
+    let (worst_success, worst_return) = successful
+        .iter()
+        .map(|&d| (d, packed.demo_return(returns, d)))
+        .fold((successful[0], f32::INFINITY), |best, cur| if cur.1 < best.1 { cur } else { best });
+    let mut loss = 0.0;
+    for &f in &failed {
+        let hinge = packed.demo_return(returns, f) - worst_return + config.rank_margin;
+        if hinge > 0.0 {
+            loss += hinge as f64 / failed.len() as f64;
+            let d_x = config.w_rank / failed.len() as f32;
+            packed.spans[f].segments.clone().for_each(|k| d_returns[k] += d_x);
+            packed.spans[worst_success].segments.clone().for_each(|k| d_returns[k] -= d_x);
         }
     }
-    losses.total = params.w_r as f64 * losses.r
-        + params.w_rr as f64 * losses.rr
-        + params.w_phi as f64 * losses.phi
-        + params.w_rank as f64 * losses.rank;
+    loss
+}
 
+/// Evaluates the four shaping losses over `demos` with the weights and constants of `config`; adds the
+/// gradient of their weighted sum to `grads`. The losses add their gradients into one buffer in turn (the
+/// order of the sums is that of the former single function, so results are bit for bit the same).
+pub fn shaping_loss(
+    net: &RewardNet,
+    demos: &[&Demo],
+    config: &TrainerConfig,
+    grads: Option<&mut NetParams>,
+) -> Result<ShapingLosses> {
+    let packed = PackedDemos::new(net, demos)?;
+    let (g, g_cache) = net.params.reward.forward_train(packed.g_input(net)?);
+    let (h, h_cache) = net.params.potential.forward_train(packed.h_input(net)?);
+    let returns = packed.segment_returns(&g);
+    let mut d_returns = vec![0.0f32; returns.len()];
+    let mut d_h = Array1::<f32>::zeros(h.len());
+    let kappa = config.progress_scale;
+    let mut losses = ShapingLosses {
+        r: loss_r(&packed, &returns, kappa, config.w_r, &mut d_returns),
+        rr: loss_rr(&packed, &returns, kappa, config.w_rr, &mut d_returns),
+        phi: loss_phi(&packed, &h, kappa, config.w_phi, &mut d_h),
+        rank: loss_rank(&packed, &returns, config, &mut d_returns),
+        total: 0.0,
+    };
+    losses.total = config.w_r as f64 * losses.r
+        + config.w_rr as f64 * losses.rr
+        + config.w_phi as f64 * losses.phi
+        + config.w_rank as f64 * losses.rank;
     if let Some(grads) = grads {
-        // ∂G_k/∂g_t = 1 for every step t of segment k.
-        let mut d_g = Array1::<f32>::zeros(g.len());
-        for (d, demo) in demos.iter().enumerate() {
-            let mut pos = g_row_offset[d];
-            for k in 1..=demo.n_segments() {
-                let len = demo.boundaries[k] - demo.boundaries[k - 1];
-                d_g.slice_mut(ndarray::s![pos..pos + len]).fill(d_seg[seg_offset[d] + k - 1]);
-                pos += len;
-            }
-        }
-        net.params.reward.backward(&g_cache, &d_g.view(), &mut grads.reward);
+        net.params.reward.backward(&g_cache, &packed.spread(&d_returns).view(), &mut grads.reward);
         net.params.potential.backward(&h_cache, &d_h.view(), &mut grads.potential);
     }
     check_finite("shaping loss", [losses.total as f32].iter())?;
@@ -239,19 +294,15 @@ pub fn shaping_loss(
 mod tests {
     use super::*;
     use crate::test_util::{assert_gradients_match_finite_differences, random_states};
+    use crate::trainer::tests::test_config;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    fn params(w: [f32; 4]) -> ShapingParams {
-        ShapingParams {
-            w_r: w[0],
-            w_rr: w[1],
-            w_phi: w[2],
-            w_rank: w[3],
-            progress_scale: 10.0,
-            success_threshold: 90.0,
-            rank_margin: 0.5,
-        }
+    fn params(w: [f32; 4]) -> TrainerConfig {
+        let mut config = test_config();
+        (config.w_r, config.w_rr, config.w_phi, config.w_rank) = (w[0], w[1], w[2], w[3]);
+        (config.progress_scale, config.success_threshold, config.rank_margin) = (10.0, 90.0, 0.5);
+        config
     }
 
     fn demos(rng: &mut ChaCha8Rng) -> Vec<Demo> {
@@ -283,6 +334,28 @@ mod tests {
                 shaping_loss(net, &refs, &p, grads).expect("valid").total
             });
         }
+    }
+
+    #[test]
+    fn packing_lays_the_demos_end_to_end() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let net = RewardNet::new(4, &[3], 0.9, 0, None).expect("valid");
+        let demos = demos(&mut rng);
+        let refs: Vec<&Demo> = vec![&demos[2], &demos[3]]; // boundaries [1, 2, 6, 9, 10] and [0, 5]
+        let packed = PackedDemos::new(&net, &refs).expect("valid");
+        assert_eq!(packed.segment_rows, [0..1, 1..5, 5..8, 8..9, 9..14]);
+        assert_eq!(packed.spans.iter().map(|s| s.segments.clone()).collect::<Vec<_>>(), [0..4, 4..5]);
+        assert_eq!(packed.spans.iter().map(|s| s.boundaries.clone()).collect::<Vec<_>>(), [0..5, 5..7]);
+        assert_eq!(packed.levels, [0.0, 0.1, 0.5, 0.7, 1.0, 0.0, 0.2]);
+        assert_eq!(packed.gains.len(), 5);
+        assert_eq!(packed.g_input(&net).expect("ok").nrows(), 14);
+        assert_eq!(packed.h_input(&net).expect("ok").nrows(), 7);
+        let d_g = packed.spread(&[1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(d_g.to_vec(), [1.0, 2.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0, 4.0, 5.0, 5.0, 5.0, 5.0, 5.0]);
+        assert_eq!(packed.demo_return(&[1.0, 2.0, 3.0, 4.0, 5.0], 0), 10.0);
+        assert!(PackedDemos::new(&net, &[]).is_err());
+        let wide = Demo::new(Array2::zeros((3, 5)), vec![0, 2], vec![0.0, 1.0]).expect("valid");
+        assert!(PackedDemos::new(&net, &[&wide]).is_err());
     }
 
     #[test]

@@ -6,17 +6,21 @@ use ndarray::{concatenate, Axis};
 use rand::seq::index;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
 
 use crate::airl::{discriminator_loss, Batch, DiscMetrics};
 use crate::error::Result;
 use crate::nn::Adam;
 use crate::reward::{NetParams, RewardNet};
-use crate::shaping::{shaping_loss, Demo, ShapingLosses, ShapingParams};
+use crate::shaping::{shaping_loss, Demo, ShapingLosses};
 use crate::{config_err, value_err};
 
-/// Mirror of the Python `TrainerConfig` dataclass (the documentation of every field lives there).
-#[derive(Clone, Debug, PartialEq)]
+/// The settings the core reads: the fields of the Python `TrainerConfig` dataclass (`phirl_gym/config.py`)
+/// that are not marked Python-only. Names, defaults and documentation live there; this struct is parsed
+/// from `TrainerConfig.core_json()` by serde, every field required and none unknown, so a field added on
+/// one side only is refused by name. The shaping fields are read by `shaping.rs`.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrainerConfig {
     pub hidden: Vec<usize>,
     pub gamma: f32,
@@ -32,110 +36,39 @@ pub struct TrainerConfig {
     pub disc_batch_size: usize,
     pub label_smoothing: f32,
     pub demos_per_step: usize,
-    pub shaping: ShapingParams,
+    pub w_r: f32,
+    pub w_rr: f32,
+    pub w_phi: f32,
+    pub w_rank: f32,
+    pub progress_scale: f32,
+    pub success_threshold: f32,
+    pub rank_margin: f32,
 }
 
-const CONFIG_FIELDS: [&str; 21] = [
-    "hidden",
-    "gamma",
-    "seed",
-    "normalize_obs",
-    "disc_lr",
-    "shape_lr",
-    "adam_betas",
-    "adam_eps",
-    "weight_decay",
-    "n_disc",
-    "n_shape",
-    "disc_batch_size",
-    "label_smoothing",
-    "demos_per_step",
-    "w_r",
-    "w_rr",
-    "w_phi",
-    "w_rank",
-    "progress_scale",
-    "success_threshold",
-    "rank_margin",
-];
-
 impl TrainerConfig {
-    /// Parses the JSON written by `TrainerConfig.to_json()`; every field is required, none unknown.
+    /// Parses and validates a JSON object with exactly the fields above. Errors name the field: a missing
+    /// or unknown one, or the one whose value has the wrong type.
     pub fn from_json(text: &str) -> Result<Self> {
-        let value: Value =
+        let value: serde_json::Value =
             serde_json::from_str(text).map_err(|e| config_err!("trainer config is not valid JSON: {e}"))?;
-        let map = value.as_object().ok_or_else(|| config_err!("trainer config must be a JSON object"))?;
-        if let Some(unknown) = map.keys().find(|k| !CONFIG_FIELDS.contains(&k.as_str())) {
-            return Err(config_err!("unknown trainer config field '{unknown}'"));
+        if !value.is_object() {
+            return Err(config_err!("trainer config must be a JSON object"));
         }
-        let field = |name: &str| map.get(name).ok_or_else(|| config_err!("trainer config lacks field '{name}'"));
-        let float = |name: &str| -> Result<f32> {
-            field(name)?
-                .as_f64()
-                .map(|v| v as f32)
-                .ok_or_else(|| config_err!("trainer config field '{name}' must be a number"))
-        };
-        let count = |name: &str| -> Result<usize> {
-            field(name)?
-                .as_u64()
-                .map(|v| v as usize)
-                .ok_or_else(|| config_err!("trainer config field '{name}' must be a non-negative integer"))
-        };
-        let hidden = field("hidden")?
-            .as_array()
-            .and_then(|a| a.iter().map(|v| v.as_u64().map(|v| v as usize)).collect::<Option<Vec<_>>>())
-            .ok_or_else(|| config_err!("trainer config field 'hidden' must be a list of positive integers"))?;
-        let betas = field("adam_betas")?
-            .as_array()
-            .filter(|a| a.len() == 2)
-            .and_then(|a| Some((a[0].as_f64()? as f32, a[1].as_f64()? as f32)))
-            .ok_or_else(|| config_err!("trainer config field 'adam_betas' must be two numbers"))?;
-        let config = TrainerConfig {
-            hidden,
-            gamma: float("gamma")?,
-            seed: field("seed")?
-                .as_u64()
-                .ok_or_else(|| config_err!("trainer config field 'seed' must be a non-negative integer"))?,
-            normalize_obs: field("normalize_obs")?
-                .as_bool()
-                .ok_or_else(|| config_err!("trainer config field 'normalize_obs' must be a boolean"))?,
-            disc_lr: float("disc_lr")?,
-            shape_lr: float("shape_lr")?,
-            adam_betas: betas,
-            adam_eps: float("adam_eps")?,
-            weight_decay: float("weight_decay")?,
-            n_disc: count("n_disc")?,
-            n_shape: count("n_shape")?,
-            disc_batch_size: count("disc_batch_size")?,
-            label_smoothing: float("label_smoothing")?,
-            demos_per_step: count("demos_per_step")?,
-            shaping: ShapingParams {
-                w_r: float("w_r")?,
-                w_rr: float("w_rr")?,
-                w_phi: float("w_phi")?,
-                w_rank: float("w_rank")?,
-                progress_scale: float("progress_scale")?,
-                success_threshold: float("success_threshold")?,
-                rank_margin: float("rank_margin")?,
-            },
-        };
+        let config: TrainerConfig = serde_path_to_error::deserialize(value).map_err(|e| {
+            let path = e.path().to_string();
+            match path.as_str() {
+                "." => config_err!("trainer config: {}", e.inner()),
+                _ => config_err!("trainer config field '{path}': {}", e.inner()),
+            }
+        })?;
         config.validate()?;
         Ok(config)
     }
 
-    pub fn to_json(&self) -> String {
-        let s = &self.shaping;
-        // f32 fields are written with their shortest decimal form (0.99, not 0.9900000095367432).
-        let d = |x: f32| -> f64 { x.to_string().parse().unwrap_or(x as f64) };
-        let value = json!({
-            "hidden": self.hidden, "gamma": d(self.gamma), "seed": self.seed, "normalize_obs": self.normalize_obs,
-            "disc_lr": d(self.disc_lr), "shape_lr": d(self.shape_lr), "adam_betas": [d(self.adam_betas.0), d(self.adam_betas.1)],
-            "adam_eps": d(self.adam_eps), "weight_decay": d(self.weight_decay), "n_disc": self.n_disc, "n_shape": self.n_shape,
-            "disc_batch_size": self.disc_batch_size, "label_smoothing": d(self.label_smoothing),
-            "demos_per_step": self.demos_per_step, "w_r": d(s.w_r), "w_rr": d(s.w_rr), "w_phi": d(s.w_phi), "w_rank": d(s.w_rank),
-            "progress_scale": d(s.progress_scale), "success_threshold": d(s.success_threshold), "rank_margin": d(s.rank_margin),
-        });
-        value.to_string()
+    /// The JSON `from_json` reads; f32 values are written as their shortest decimals (0.99, not
+    /// 0.9900000095367432).
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string(self).map_err(|e| config_err!("cannot write the trainer config: {e}"))
     }
 
     fn validate(&self) -> Result<()> {
@@ -143,7 +76,7 @@ impl TrainerConfig {
             ("disc_lr", self.disc_lr),
             ("shape_lr", self.shape_lr),
             ("adam_eps", self.adam_eps),
-            ("progress_scale", self.shaping.progress_scale),
+            ("progress_scale", self.progress_scale),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -154,14 +87,13 @@ impl TrainerConfig {
         if !((0.0..1.0).contains(&b1) && (0.0..1.0).contains(&b2)) {
             return Err(config_err!("adam_betas must lie in [0, 1), got ({b1}, {b2})"));
         }
-        let s = &self.shaping;
         let non_negative = [
             ("weight_decay", self.weight_decay),
-            ("w_r", s.w_r),
-            ("w_rr", s.w_rr),
-            ("w_phi", s.w_phi),
-            ("w_rank", s.w_rank),
-            ("rank_margin", s.rank_margin),
+            ("w_r", self.w_r),
+            ("w_rr", self.w_rr),
+            ("w_phi", self.w_phi),
+            ("w_rank", self.w_rank),
+            ("rank_margin", self.rank_margin),
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -171,8 +103,8 @@ impl TrainerConfig {
         if !(0.0..1.0).contains(&self.label_smoothing) {
             return Err(config_err!("label_smoothing must lie in [0, 1), got {}", self.label_smoothing));
         }
-        if !(0.0..=100.0).contains(&s.success_threshold) {
-            return Err(config_err!("success_threshold must lie in [0, 100], got {}", s.success_threshold));
+        if !(0.0..=100.0).contains(&self.success_threshold) {
+            return Err(config_err!("success_threshold must lie in [0, 100], got {}", self.success_threshold));
         }
         if self.demos_per_step == 0 {
             return Err(config_err!("demos_per_step must be at least 1"));
@@ -181,8 +113,7 @@ impl TrainerConfig {
     }
 
     pub fn shaping_enabled(&self) -> bool {
-        let s = &self.shaping;
-        [s.w_r, s.w_rr, s.w_phi, s.w_rank].iter().any(|&w| w != 0.0)
+        [self.w_r, self.w_rr, self.w_phi, self.w_rank].iter().any(|&w| w != 0.0)
     }
 }
 
@@ -261,7 +192,7 @@ impl Trainer {
 
     /// `demos_per_step` demo indices (into dataset then online demos): half from each kind (the dataset's
     /// get the odd one), topped up from the other kind when one has too few.
-    fn sample_demos(&mut self) -> Vec<usize> {
+    pub fn sample_demos(&mut self) -> Vec<usize> {
         let (n_data, n_online) = (self.demos.len(), self.online.len());
         let k = self.config.demos_per_step.min(n_data + n_online);
         if n_online == 0 {
@@ -328,7 +259,7 @@ impl Trainer {
     pub fn shaping_gradients(&self, indices: &[usize]) -> Result<(ShapingLosses, NetParams)> {
         let demos = self.demos_at(indices)?;
         let mut grads = self.net.params.zeros_like();
-        let losses = shaping_loss(&self.net, &demos, &self.config.shaping, Some(&mut grads))?;
+        let losses = shaping_loss(&self.net, &demos, &self.config, Some(&mut grads))?;
         Ok((losses, grads))
     }
 
@@ -347,13 +278,18 @@ impl Trainer {
         Ok(losses)
     }
 
-    fn minibatch(&mut self, batch: &Batch) -> Batch {
+    /// Rows of one discriminator minibatch of a set of `n` transitions; None when the step uses the whole
+    /// set (`disc_batch_size` 0 or at least `n`).
+    pub fn minibatch_indices(&mut self, n: usize) -> Option<Vec<usize>> {
         let size = self.config.disc_batch_size;
-        if size == 0 || size >= batch.len() {
-            return batch.clone();
+        (size != 0 && size < n).then(|| index::sample(&mut self.rng, n, size).into_vec())
+    }
+
+    fn minibatch(&mut self, batch: &Batch) -> Batch {
+        match self.minibatch_indices(batch.len()) {
+            Some(idx) => batch.select(&idx),
+            None => batch.clone(),
         }
-        let idx = index::sample(&mut self.rng, batch.len(), size).into_vec();
-        batch.select(&idx)
     }
 
     /// `n_disc` discriminator steps on minibatches, then `n_shape` shaping steps (when any shaping weight
@@ -401,6 +337,7 @@ pub fn add_shaping_metrics(metrics: &mut Metrics, l: &ShapingLosses, weight: f64
 pub mod tests {
     use super::*;
     use crate::test_util::{random_batch, random_states};
+    use serde_json::{json, Value};
 
     pub fn test_config() -> TrainerConfig {
         TrainerConfig {
@@ -418,15 +355,13 @@ pub mod tests {
             disc_batch_size: 8,
             label_smoothing: 0.0,
             demos_per_step: 2,
-            shaping: ShapingParams {
-                w_r: 1.0,
-                w_rr: 1.0,
-                w_phi: 1.0,
-                w_rank: 1.0,
-                progress_scale: 10.0,
-                success_threshold: 90.0,
-                rank_margin: 0.0,
-            },
+            w_r: 1.0,
+            w_rr: 1.0,
+            w_phi: 1.0,
+            w_rank: 1.0,
+            progress_scale: 10.0,
+            success_threshold: 90.0,
+            rank_margin: 0.0,
         }
     }
 
@@ -443,16 +378,64 @@ pub mod tests {
         t
     }
 
+    /// The config as JSON with one field replaced (`Value::Null` removes it).
+    fn config_json_with(field: &str, value: Value) -> String {
+        let mut json: Value = serde_json::from_str(&test_config().to_json().expect("ok")).expect("json");
+        let map = json.as_object_mut().expect("an object");
+        match value {
+            Value::Null => map.remove(field),
+            v => map.insert(field.into(), v),
+        };
+        json.to_string()
+    }
+
+    fn config_error(text: &str) -> String {
+        match TrainerConfig::from_json(text) {
+            Err(e @ crate::error::CoreError::Config(_)) => e.to_string(),
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+
     #[test]
-    fn config_round_trips_through_json() {
+    fn config_round_trips_through_json_with_shortest_decimals() {
         let c = test_config();
-        assert_eq!(TrainerConfig::from_json(&c.to_json()).expect("valid"), c);
-        let mut bad: Value = serde_json::from_str(&c.to_json()).expect("json");
-        bad["disc_lr"] = json!(-1.0);
-        assert!(TrainerConfig::from_json(&bad.to_string()).is_err());
-        bad["disc_lr"] = json!(1e-3);
-        bad["surprise"] = json!(1);
-        assert!(TrainerConfig::from_json(&bad.to_string()).is_err());
+        let text = c.to_json().expect("ok");
+        assert_eq!(TrainerConfig::from_json(&text).expect("valid"), c);
+        assert!(text.contains("\"gamma\":0.99,") && text.contains("[0.9,0.999]"), "{text}");
+        assert!(!text.contains("0.99000"), "{text}");
+    }
+
+    #[test]
+    fn config_written_by_the_hand_written_writer_still_loads() {
+        // `trainer_config` metadata of a trainer file saved before the config was derived with serde (keys
+        // sorted). A field added later makes this fail ("missing field"): files saved before it lack it.
+        let old = r#"{"adam_betas":[0.9,0.999],"adam_eps":1e-8,"demos_per_step":2,"disc_batch_size":8,"disc_lr":0.001,"gamma":0.99,"hidden":[16,16],"label_smoothing":0.0,"n_disc":2,"n_shape":2,"normalize_obs":true,"progress_scale":10.0,"rank_margin":0.0,"seed":7,"shape_lr":0.001,"success_threshold":90.0,"w_phi":1.0,"w_r":1.0,"w_rank":1.0,"w_rr":1.0,"weight_decay":0.0}"#;
+        assert_eq!(TrainerConfig::from_json(old).expect("valid"), test_config());
+    }
+
+    #[test]
+    fn config_errors_name_the_field() {
+        let unknown = config_error(&config_json_with("surprise", json!(1)));
+        assert!(unknown.contains("unknown field `surprise`"), "{unknown}");
+        let missing = config_error(&config_json_with("rank_margin", Value::Null));
+        assert!(missing.contains("missing field `rank_margin`"), "{missing}");
+        for (field, value, named) in [
+            ("disc_lr", json!("fast"), "disc_lr"),
+            ("n_disc", json!(1.5), "n_disc"),
+            ("seed", json!(-1), "seed"),
+            ("normalize_obs", json!(1), "normalize_obs"),
+            ("hidden", json!([16, "x"]), "hidden[1]"),
+            ("adam_betas", json!([0.9]), "adam_betas"),
+        ] {
+            let message = config_error(&config_json_with(field, value));
+            assert!(message.contains(&format!("field '{named}'")), "{message}");
+        }
+        // Out-of-range values are refused by `validate`, by name.
+        assert!(config_error(&config_json_with("disc_lr", json!(-1.0))).contains("disc_lr"));
+        assert!(config_error(&config_json_with("success_threshold", json!(101.0))).contains("success_threshold"));
+        assert!(config_error("{").contains("not valid JSON"));
+        assert!(config_error(&format!("{} x", test_config().to_json().expect("ok"))).contains("trailing"));
+        assert!(config_error("[1, 2]").contains("must be a JSON object"));
     }
 
     #[test]
@@ -486,10 +469,10 @@ pub mod tests {
     #[test]
     fn airl_rounds_skip_shaping_and_need_no_demos() {
         let mut config = test_config();
-        config.shaping.w_r = 0.0;
-        config.shaping.w_rr = 0.0;
-        config.shaping.w_phi = 0.0;
-        config.shaping.w_rank = 0.0;
+        config.w_r = 0.0;
+        config.w_rr = 0.0;
+        config.w_phi = 0.0;
+        config.w_rank = 0.0;
         let mut t = Trainer::new(3, config, None).expect("valid");
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let b = random_batch(10, 3, &mut rng);

@@ -7,6 +7,7 @@ ConfigError are ValueErrors, ModelFileError is an OSError) and a key word of the
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 
@@ -25,6 +26,7 @@ from phirl_gym import (
     TrainerConfig,
     Transitions,
 )
+from phirl_gym._core import Trainer as CoreTrainer
 
 DIM = 5
 HIDDEN = (8, 4)
@@ -431,6 +433,27 @@ def test_trainer_file_missing_moments(tmp_path):
     assert RewardNet.load(edited).obs_dim == DIM
 
 
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (lambda c: c.pop("rank_margin"), ("missing field", "rank_margin")),
+        (lambda c: c.update(n_shape="two"), ("n_shape",)),
+        (lambda c: c.update(backend="rust"), ("unknown field", "backend")),
+    ],
+)
+def test_trainer_file_with_a_bad_config(tmp_path, edit, words):
+    path = tmp_path / "trainer.safetensors"
+    Trainer(DIM, TrainerConfig(hidden=HIDDEN)).save(path)
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="numpy") as f:
+        stored = json.loads(f.metadata()["trainer_config"])
+    edit(stored)
+    edited = rewrite(path, metadata={"trainer_config": json.dumps(stored)})
+    with raises(ModelFileError, str(edited), "trainer config", *words):
+        Trainer.load(edited)
+
+
 def test_save_to_missing_folder(net, tmp_path):
     path = tmp_path / "no" / "such" / "dir" / "net.safetensors"
     with pytest.raises(OSError, match=re.escape(str(path))):
@@ -488,3 +511,63 @@ def test_trainer_obs_dim_zero():
 def test_unknown_config_field():
     with raises(ConfigError, "bogus"):
         TrainerConfig.from_dict({"bogus": 1})
+
+
+@pytest.mark.parametrize(
+    ("overrides", "word"),
+    [
+        ({"disc_lr": "fast"}, "disc_lr"),
+        ({"n_disc": 1.5}, "n_disc"),
+        ({"seed": -1}, "seed"),
+        ({"normalize_obs": "yes"}, "normalize_obs"),
+        ({"hidden": (8, "x")}, "hidden[1]"),
+        ({"adam_betas": (0.9,)}, "adam_betas"),
+        ({"gamma": object()}, "gamma"),
+        ({"w_r": float("inf")}, "w_r"),
+    ],
+)
+def test_mistyped_trainer_config_field_is_named(overrides, word):
+    # The Rust core reads the config with serde; its type errors name the field.
+    with raises(ConfigError, word):
+        Trainer(DIM, TrainerConfig(**{"hidden": HIDDEN, **overrides}))
+
+
+def test_mistyped_config_from_json_is_named():
+    data = json.loads(json.dumps(TrainerConfig(hidden=HIDDEN).to_dict()))
+    with raises(ConfigError, "n_shape"):
+        Trainer(DIM, TrainerConfig.from_dict({**data, "n_shape": "2"}))
+    with raises(ConfigError, "hidden"):
+        Trainer(DIM, TrainerConfig.from_dict({**data, "hidden": 8}))
+
+
+def test_core_refuses_a_field_it_does_not_know():
+    # A core field added in Python but not to the Rust struct is refused by name.
+    extended = dataclasses.make_dataclass("Extended", [("surprise", int, 1)], bases=(TrainerConfig,))
+    with raises(ConfigError, "unknown field", "surprise"):
+        Trainer(DIM, extended(hidden=HIDDEN))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "words"),
+    [
+        ({"backend": "jax"}, ("backend", "'rust' or 'torch'", "jax")),
+        ({"backend": None}, ("backend",)),
+        ({"device": ""}, ("device",)),
+        ({"device": "cuda"}, ("device", "torch")),
+    ],
+)
+def test_bad_python_only_config_field(overrides, words):
+    with raises(ConfigError, *words):
+        TrainerConfig(**overrides)
+    with raises(ConfigError, *words):
+        TrainerConfig.from_dict(overrides)
+
+
+def test_python_only_fields_stay_out_of_the_core_and_come_back_as_given(tmp_path):
+    config = TrainerConfig(hidden=HIDDEN, backend="torch", device="cuda:1")
+    assert set(json.loads(config.core_json())) == set(TrainerConfig.core_fields())
+    assert {"backend", "device"}.isdisjoint(TrainerConfig.core_fields())
+    trainer = CoreTrainer(DIM, config)  # the Rust class itself (the dispatcher would need a GPU here)
+    assert trainer.config == config
+    trainer.save(tmp_path / "t.safetensors")  # files keep the Python-only fields beside the core ones
+    assert CoreTrainer.load(tmp_path / "t.safetensors").config == config

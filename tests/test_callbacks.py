@@ -7,7 +7,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import phirl_gym  # noqa: F401
 from phirl_gym import AnnotatedDemo, Trainer, TrainerConfig
-from phirl_gym.callbacks import ExpertData, PHIRLCallback, PHIRLReplayBuffer
+from phirl_gym.callbacks import ExpertData, PHIRLReplayBuffer, PPOPHIRLCallback, SACPHIRLCallback
 from phirl_gym.wrappers import PHIRLVecReward
 
 
@@ -44,7 +44,7 @@ def test_ppo_rounds_update_the_net_and_relabel_the_rollout():
     pop = env.pop_records
     env.pop_records = lambda: seen.append(pop()) or seen[-1]
     model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0)
-    callback = PHIRLCallback(trainer, expert, normalize_reward=False)
+    callback = PPOPHIRLCallback(trainer, expert, normalize_reward=False)
     before = weights(trainer)
     model.learn(64, callback=callback)
     assert len(callback.history) == 2  # one round per rollout
@@ -76,7 +76,7 @@ def test_sac_rounds_update_the_net_and_the_buffer_relabels_at_sample_time():
         policy_kwargs={"net_arch": [32, 32]},
         seed=0,
     )
-    callback = PHIRLCallback(trainer, expert, update_every=50)
+    callback = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=5000)
     before = weights(trainer)
     model.learn(200, callback=callback)
     assert len(callback.history) >= 3
@@ -96,7 +96,7 @@ def test_callback_needs_the_reward_wrapper():
     expert = ExpertData(np.zeros((4, 11)), np.zeros((4, 4)), np.zeros((4, 11)), np.zeros(4))
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16)
     with pytest.raises(TypeError, match="PHIRLVecReward"):
-        model.learn(16, callback=PHIRLCallback(trainer, expert))
+        model.learn(16, callback=PPOPHIRLCallback(trainer, expert))
 
 
 def test_metrics_reach_tensorboard(tmp_path):
@@ -111,7 +111,7 @@ def test_metrics_reach_tensorboard(tmp_path):
     model = PPO(
         "MlpPolicy", PHIRLVecReward(venv, trainer), n_steps=64, batch_size=64, tensorboard_log=str(tmp_path)
     )
-    model.learn(128, callback=PHIRLCallback(trainer, expert))
+    model.learn(128, callback=PPOPHIRLCallback(trainer, expert))
     events = EventAccumulator(str(next(tmp_path.iterdir())))
     events.Reload()
     tags = events.Tags()["scalars"]

@@ -84,6 +84,51 @@ def test_inspect_dataset_and_annotations(dataset, annotation_file, capsys):
     assert "annotators: a0, a1, a2" in capsys.readouterr().out
 
 
+def _drop_obs_key(source: Path, out: Path, key: str, demos: list[str]) -> Path:
+    """A copy of ``source`` whose ``demos`` lack the obs key ``key`` (in obs and next_obs)."""
+    import shutil
+
+    import h5py
+
+    shutil.copy(source, out)
+    with h5py.File(out, "r+") as f:
+        for demo in demos:
+            for group in ("obs", "next_obs"):
+                del f[f"data/{demo}/{group}/{key}"]
+    return out
+
+
+def test_inspect_reports_a_key_the_first_demo_lacks(dataset, workdir, capsys):
+    bad = _drop_obs_key(dataset, workdir / "first_lacks.hdf5", "robot0_eef_pos", ["demo_0"])
+    assert main(["inspect", str(bad)]) == 0
+    text = capsys.readouterr().out
+    every = text.split("obs keys in every demo")[1].split("obs keys missing from some demos")[0]
+    assert "object" in every and "robot0_eef_pos" not in every
+    assert "robot0_eef_pos: 3 (3,) float64; in 29 of 30 demos, missing from demo_0" in text
+
+
+def test_inspect_reports_keys_later_demos_lack(dataset, workdir, capsys):
+    lacking = [f"demo_{i}" for i in (3, 7, 11, 12, 20, 25, 29)]
+    bad = _drop_obs_key(dataset, workdir / "later_lack.hdf5", "robot0_gripper_qpos", lacking)
+    assert main(["inspect", str(bad)]) == 0
+    text = capsys.readouterr().out
+    assert "obs keys in every demo (9 values):" in text
+    assert (
+        "robot0_gripper_qpos: 2 (2,) float64; in 23 of 30 demos, missing from demo_3, demo_7, demo_11, "
+        "demo_12, demo_20 and 2 more" in text
+    )
+    assert main(["inspect", str(dataset)]) == 0
+    complete = capsys.readouterr().out
+    assert "obs keys (11 values):" in complete and "missing" not in complete
+
+
+def test_inspect_with_no_common_obs_key_is_one_line(dataset, workdir):
+    bad = _drop_obs_key(dataset, workdir / "none_common.hdf5", "object", ["demo_1"])
+    for key, demo in (("robot0_eef_pos", "demo_2"), ("robot0_gripper_qpos", "demo_3")):
+        _drop_obs_key(bad, workdir / "tmp.hdf5", key, [demo]).replace(bad)
+    _one_line_error(run("inspect", str(bad)), "none_common.hdf5", "no observation key is in every demo")
+
+
 def _one_line_error(result: subprocess.CompletedProcess[str], *needles: str) -> str:
     assert result.returncode == 2, (result.stdout, result.stderr)
     assert "Traceback" not in result.stderr

@@ -1,11 +1,18 @@
-"""Rust core vs the independent torch reference (phirl_gym.reference) on random float32 data.
+"""The backend contract: the Rust core and the torch backend give the same outputs on the same inputs.
+
+Both backends of ``phirl_gym.Trainer`` take the same ``Transitions`` and ``AnnotatedDemo`` objects on
+random float32 data and must agree on outputs, losses, gradients, Adam steps, sampled minibatches and
+demos (the online-demo rule included), errors and files. The torch backend (``phirl_gym.torch_backend``)
+is written from the equations with autograd instead of hand-written gradients, so the agreement also
+checks the core's derivatives.
 
 Tolerances. An element passes when ``|rust - torch| <= rtol * |torch| + atol_rel * scale``, where ``scale``
 is the largest magnitude in the compared tensor (for gradients: in the layer, weight and bias together),
 because float32 rounding of a sum is relative to its terms, not to its (possibly cancelled) result. Both
 sides compute in float32 and sum in different orders, so neither is exact: against a float64 run of the
-reference, Rust and torch float32 deviate by the same amount (measured on these cases: outputs and losses
-<= 5e-7, gradients <= 5e-6 in the normalised metric above with atol_rel = rtol / 10).
+torch backend (``TorchTrainer(..., dtype=torch.float64)``), Rust and torch float32 deviate by the same
+amount (measured on these cases: outputs and losses <= 5e-7, gradients <= 5e-6 in the normalised metric
+above with atol_rel = rtol / 10).
 
 * outputs and losses: rtol 1e-5, atol_rel 1e-6;
 * gradients: rtol 3e-5, atol_rel 3e-6 (measured worst: 0.34 of this bound, i.e. right at rtol 1e-5;
@@ -17,23 +24,38 @@ reference, Rust and torch float32 deviate by the same amount (measured on these 
   decay) may differ by a visible share of ``lr`` (measured: 1.7e-6 with lr 1e-3 where ``g + wd * p`` was
   1.5e-8). The bound uses ``dg = 1e-5 * the layer's gradient scale`` and never exceeds ``lr`` per step.
 
-A mutation check of the reference (wrong label smoothing, unbalanced mean, swapped pair signs, max instead
-of min in the hinge, no weight decay, unbiased variance, a 1e-4 relative change of one loss, ...) makes
-these tests fail, so the tolerances are tight enough to mean something.
+A mutation check of the torch backend (wrong label smoothing, unbalanced mean, swapped pair signs, max
+instead of min in the hinge, no weight decay, unbiased variance, a 1e-4 relative change of one loss, ...)
+makes these tests fail, so the tolerances are tight enough to mean something.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 import pytest
+import safetensors
 import torch
 from torch import nn
 
-from phirl_gym import AnnotatedDemo, ModelFileError, RewardNet, Trainer, TrainerConfig, Transitions
-from phirl_gym.reference import TorchDemo, TorchRewardNet, TorchTrainer, TorchTransitions
+import phirl_gym
+from phirl_gym import (
+    AnnotatedDemo,
+    ConfigError,
+    InvalidValueError,
+    ModelFileError,
+    RewardNet,
+    ShapeError,
+    TrainerConfig,
+    Transitions,
+)
+from phirl_gym._core import Trainer as RustTrainer
+from phirl_gym.torch_backend import TorchTrainer
+from phirl_gym.torch_backend.inputs import TransitionTensors
+from phirl_gym.torch_backend.losses import discriminator_loss
 
 RTOL, ATOL_REL = 1e-5, 1e-6
 GRAD_RTOL, GRAD_ATOL_REL = 3e-5, 3e-6
@@ -114,19 +136,18 @@ def random_obs(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
     return (loc + scale * rng.standard_normal((n, dim))).astype(np.float32)
 
 
-def random_transitions(rng: np.random.Generator, n: int, dim: int, shift: float = 0.0):
+def random_transitions(rng: np.random.Generator, n: int, dim: int, shift: float = 0.0) -> Transitions:
     obs = random_obs(rng, n, dim) + np.float32(shift)
     next_obs = (obs + 0.3 * rng.standard_normal((n, dim))).astype(np.float32)
     terminated = rng.random(n) < 0.25
     terminated[0], terminated[-1] = True, False  # both kinds present
     log_pi = rng.normal(-2.0, 1.5, n).astype(np.float32)
-    arrays = (obs, next_obs, terminated, log_pi)
-    return Transitions(*arrays), TorchTransitions.from_numpy(*arrays)
+    return Transitions(obs, next_obs, terminated, log_pi)
 
 
 def random_demo(
     rng: np.random.Generator, dim: int, length: int, n_segments: int, success: bool, inset: bool = False
-) -> tuple[AnnotatedDemo, TorchDemo]:
+) -> AnnotatedDemo:
     """A random-walk demo; ``inset`` puts b_0 > 0 and b_K < T. Progress is noisy (may go down)."""
     states = random_obs(rng, 1, dim) + np.cumsum(0.2 * rng.standard_normal((length + 1, dim)), axis=0)
     lo, hi = (2, length - 3) if inset else (0, length)
@@ -134,8 +155,7 @@ def random_demo(
     boundaries = np.array([lo, *inner, hi], dtype=np.int64)
     progress = np.clip(np.linspace(0, 80, n_segments + 1) + rng.normal(0, 12, n_segments + 1), 0, 100)
     progress[-1] = rng.uniform(90, 100) if success else rng.uniform(20, 85)
-    arrays = (states.astype(np.float32), boundaries, progress.astype(np.float32))
-    return AnnotatedDemo(*arrays), TorchDemo.from_numpy(*arrays)
+    return AnnotatedDemo(states.astype(np.float32), boundaries, progress.astype(np.float32))
 
 
 # Demos of different lengths and K, b_0 > 0 / b_K < T in some, successful (S) and failed (F).
@@ -146,63 +166,81 @@ ALL_FAILED = [(40, 4, False, False), (30, 6, False, True)]
 SINGLE_SEGMENT = [(20, 1, True, False), (31, 1, False, True)]
 
 
-def make_demos(rng, dim, spec):
-    pairs = [random_demo(rng, dim, *s) for s in spec]
-    return [p[0] for p in pairs], [p[1] for p in pairs]
+def make_demos(rng, dim, spec) -> list[AnnotatedDemo]:
+    return [random_demo(rng, dim, *s) for s in spec]
 
 
-def synced_pair(dim: int, cfg: TrainerConfig, warm_up: bool, seed: int = 0):
-    """A Rust trainer and a torch trainer holding the same weights and normaliser.
+def torch_twin(rust: RustTrainer, tmp_dir: Path) -> TorchTrainer:
+    """A torch trainer holding exactly the Rust trainer's state (through a trainer file)."""
+    path = tmp_dir / f"twin-{id(rust)}.safetensors"
+    rust.save(path)
+    return TorchTrainer.load(path)
 
-    ``warm_up`` first runs one Rust discriminator step, so weights and normaliser statistics are
-    non-trivial (the torch Adam states stay fresh: only the shaping optimiser may then be compared).
+
+def synced_pair(dim: int, cfg: TrainerConfig, warm_up: bool, tmp_dir: Path, seed: int = 0):
+    """A Rust trainer and a torch trainer holding the same weights, normaliser, Adam states and RNG.
+
+    ``warm_up`` first runs one Rust discriminator step, so weights, normaliser statistics and the
+    discriminator's Adam moments are non-trivial. Without it both are built from ``cfg`` alone: the torch
+    backend starts from the core's initialisation, which is asserted here.
     """
     rng = np.random.default_rng(seed)
-    rust = Trainer(dim, cfg)
+    rust = RustTrainer(dim, cfg)
     if warm_up:
-        expert, _ = random_transitions(rng, 64, dim, shift=0.5)
-        policy, _ = random_transitions(rng, 48, dim)
-        rust.discriminator_step(expert, policy)
-    ref = TorchTrainer(dim, cfg)
-    ref.load_state_dict_from_numpy(rust.state_dict())
-    return rust, ref, rng
+        rust.discriminator_step(random_transitions(rng, 64, dim, shift=0.5), random_transitions(rng, 48, dim))
+        return rust, torch_twin(rust, tmp_dir), rng
+    twin = TorchTrainer(dim, cfg)
+    assert_same_state(rust, twin, "freshly built")
+    return rust, twin, rng
 
 
-def net_state(trainer: Trainer) -> dict[str, np.ndarray]:
-    return {k: v for k, v in trainer.state_dict().items() if not k.startswith(("disc_adam.", "shape_adam."))}
+def is_moment(name: str) -> bool:
+    return name.startswith(("disc_adam.", "shape_adam."))
 
 
-def assert_same_state(rust: Trainer, ref: TorchTrainer, what: str, stepped: str | None = None) -> None:
+def net_state(trainer) -> dict[str, np.ndarray]:
+    return {k: v for k, v in trainer.state_dict().items() if not is_moment(k)}
+
+
+def param_names(trainer) -> list[str]:
+    return [k for k in net_state(trainer) if not k.startswith("obs_")]
+
+
+def assert_same_state(rust: RustTrainer, twin: TorchTrainer, what: str, stepped: str | None = None) -> None:
     """Net tensors and normaliser; with ``stepped`` ("disc_adam" / "shape_adam") also that optimiser's
     moments, and the parameters under the Adam conditioning rule of the module docstring."""
     rust_state = rust.state_dict()
-    ref_state = ref.state_numpy()
-    assert set(net_state(rust)) == set(ref_state), f"{what}: tensor names differ"
+    twin_state = twin.state_dict()
+    assert list(rust_state) == list(twin_state), f"{what}: tensor names differ"
+    assert twin_state["obs_count"].dtype == rust_state["obs_count"].dtype == np.float64
     for name in ("obs_mean", "obs_var"):
-        assert_close(rust_state[name], ref_state[name], f"{what}: {name}", rtol=1e-6, atol_rel=0.0)
-    assert float(np.ravel(rust_state["obs_count"])[0]) == float(ref_state["obs_count"][0])
-    cfg = ref.config
+        assert_close(rust_state[name], twin_state[name], f"{what}: {name}", rtol=1e-6, atol_rel=0.0)
+    assert float(rust_state["obs_count"][0]) == float(twin_state["obs_count"][0])
+    assert rust.adam_steps == twin.adam_steps, f"{what}: Adam steps"
+    cfg = twin.config
+    params = param_names(rust)
     if stepped is None:
-        for name in dict(ref.net.named_parameters()):
-            np.testing.assert_array_equal(rust_state[name], ref_state[name], err_msg=f"{what}: {name}")
+        for name in rust_state:
+            if name in params or is_moment(name):
+                np.testing.assert_array_equal(rust_state[name], twin_state[name], err_msg=f"{what}: {name}")
         return
-    moments = ref.optimizer_state_numpy()
     for kind, rtol in (("m", GRAD_RTOL), ("v", 2 * GRAD_RTOL)):  # v ~ g^2: twice the relative error
-        keys = [k for k in moments if k.startswith(f"{stepped}.{kind}.")]
+        keys = [k for k in twin_state if k.startswith(f"{stepped}.{kind}.")]
         assert_layers_close(
             {k: rust_state[k] for k in keys},
-            {k: moments[k] for k in keys},
+            {k: twin_state[k] for k in keys},
             what,
             rtol=rtol,
             atol_rel=rtol / 10,
         )
     # Adam's update lr * m / (sqrt(v) + eps) is as sensitive to a gradient difference dg as
     # lr * dg / (sqrt(v) + eps): propagate the gradient tolerance (1e-5 of the layer's gradient scale).
-    steps = ref.adam_steps()[stepped]
+    steps = twin.adam_steps[0 if stepped == "disc_adam" else 1]
     lr = cfg.disc_lr if stepped == "disc_adam" else cfg.shape_lr
-    params = list(dict(ref.net.named_parameters()))
     root_v = {
-        name: np.sqrt(moments[f"{stepped}.v.{name}"].astype(np.float64) / (1.0 - cfg.adam_betas[1] ** steps))
+        name: np.sqrt(
+            twin_state[f"{stepped}.v.{name}"].astype(np.float64) / (1.0 - cfg.adam_betas[1] ** steps)
+        )
         for name in params
     }
     for name in params:
@@ -210,7 +248,7 @@ def assert_same_state(rust: Trainer, ref: TorchTrainer, what: str, stepped: str 
         propagated = np.minimum(
             2.0 * lr * steps * 1e-5 * grad_scale / (root_v[name] + cfg.adam_eps), lr * steps
         )
-        a, e = rust_state[name].astype(np.float64), ref_state[name].astype(np.float64)
+        a, e = rust_state[name].astype(np.float64), twin_state[name].astype(np.float64)
         err = np.abs(a - e)
         bound = RTOL * np.abs(e) + ATOL_REL * np.max(np.abs(e)) + propagated
         assert np.all(err <= bound), (
@@ -223,22 +261,22 @@ def assert_same_state(rust: Trainer, ref: TorchTrainer, what: str, stepped: str 
 
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS, ids=NET_IDS)
-def test_g_h_f_match(dim, hidden):
-    rust, ref, rng = synced_pair(dim, config(hidden), warm_up=True)
+def test_g_h_f_match(dim, hidden, tmp_path):
+    rust, twin, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
     assert not np.allclose(rust.state_dict()["obs_mean"], 0.0), "warm-up should move the normaliser"
     obs = random_obs(rng, 97, dim)
     next_obs = random_obs(rng, 97, dim)
     terminated = rng.random(97) < 0.3
-    with torch.no_grad():
-        expect_g = ref.net.g(torch.from_numpy(obs)).numpy()
-        expect_h = ref.net.h(torch.from_numpy(obs)).numpy()
-        expect_f = ref.net.f(torch.from_numpy(obs), torch.from_numpy(next_obs), torch.from_numpy(terminated))
+    expect_g, expect_h = twin.reward(obs), twin.potential(obs)
+    expect_f = twin.shaped(obs, next_obs, terminated)
+    assert expect_g.dtype == expect_f.dtype == np.float32
     assert_close(rust.reward(obs), expect_g, "g")
     assert_close(rust.potential(obs), expect_h, "h")
-    assert_close(rust.shaped(obs, next_obs, terminated), expect_f.numpy(), "f")
-    snapshot = rust.reward_net()
-    assert_close(snapshot.reward(obs), expect_g, "snapshot g")
-    assert_close(snapshot.shaped(obs, next_obs, terminated), expect_f.numpy(), "snapshot f")
+    assert_close(rust.shaped(obs, next_obs, terminated), expect_f, "f")
+    for name, snapshot in (("rust", rust.reward_net()), ("torch", twin.reward_net())):
+        assert isinstance(snapshot, RewardNet)
+        assert_close(snapshot.reward(obs), expect_g, f"{name} snapshot g")
+        assert_close(snapshot.shaped(obs, next_obs, terminated), expect_f, f"{name} snapshot f")
 
 
 # -------------------------------------------------------------------------------- discriminator
@@ -246,42 +284,44 @@ def test_g_h_f_match(dim, hidden):
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS, ids=NET_IDS)
 @pytest.mark.parametrize("label_smoothing", [0.0, 0.2])
-def test_discriminator_loss_and_gradients(dim, hidden, label_smoothing):
+def test_discriminator_loss_and_gradients(dim, hidden, label_smoothing, tmp_path):
     cfg = config(hidden, label_smoothing=label_smoothing)
-    rust, ref, rng = synced_pair(dim, cfg, warm_up=True)
+    rust, twin, rng = synced_pair(dim, cfg, warm_up=True, tmp_dir=tmp_path)
     # Unequal batch sizes: the loss must still weigh the two halves equally.
-    expert, expert_t = random_transitions(rng, 57, dim, shift=0.7)
-    policy, policy_t = random_transitions(rng, 23, dim)
+    expert = random_transitions(rng, 57, dim, shift=0.7)
+    policy = random_transitions(rng, 23, dim)
     metrics, grads = rust.discriminator_gradients(expert, policy)
-    ref_metrics, ref_grads = ref.discriminator_gradients(expert_t, policy_t)
+    twin_metrics, twin_grads = twin.discriminator_gradients(expert, policy)
 
-    assert_close(metrics["disc_loss"], ref_metrics["disc_loss"], "disc_loss")
-    logits = ref.discriminator_loss(expert_t, policy_t)["logits"].numpy()
+    assert set(metrics) == set(twin_metrics)
+    assert_close(metrics["disc_loss"], twin_metrics["disc_loss"], "disc_loss")
+    e, p = (TransitionTensors.from_core(b, "batch", dim, twin.device) for b in (expert, policy))
+    logits = discriminator_loss(twin.net, e, p, label_smoothing).logits.numpy()
     assert np.min(np.abs(logits)) > 1e-4, "a logit this close to 0 makes the accuracy ill-posed"
-    assert metrics["disc_acc_expert"] == pytest.approx(ref_metrics["disc_acc_expert"], abs=1e-12)
-    assert metrics["disc_acc_policy"] == pytest.approx(ref_metrics["disc_acc_policy"], abs=1e-12)
-    assert 0.0 < ref_metrics["disc_acc_expert"] < 1.0 or 0.0 < ref_metrics["disc_acc_policy"] < 1.0
+    assert metrics["disc_acc_expert"] == pytest.approx(twin_metrics["disc_acc_expert"], abs=1e-12)
+    assert metrics["disc_acc_policy"] == pytest.approx(twin_metrics["disc_acc_policy"], abs=1e-12)
+    assert 0.0 < twin_metrics["disc_acc_expert"] < 1.0 or 0.0 < twin_metrics["disc_acc_policy"] < 1.0
 
-    assert_layers_close(grads, ref_grads, "d disc_loss")
+    assert_layers_close(grads, twin_grads, "d disc_loss")
     # Nothing was updated.
-    assert_same_state(rust, ref, "after discriminator_gradients")
+    assert_same_state(rust, twin, "after discriminator_gradients")
 
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS[:2], ids=NET_IDS[:2])
 @pytest.mark.parametrize("normalize_obs", [True, False])
-def test_discriminator_steps(dim, hidden, normalize_obs):
+def test_discriminator_steps(dim, hidden, normalize_obs, tmp_path):
     """Two steps from a fresh trainer: normaliser merge from count 0 and from count > 0, Adam t = 1, 2."""
     cfg = config(hidden, normalize_obs=normalize_obs)
-    rust, ref, rng = synced_pair(dim, cfg, warm_up=False)
+    rust, twin, rng = synced_pair(dim, cfg, warm_up=False, tmp_dir=tmp_path)
     for step, (n_e, n_p) in enumerate([(40, 31), (64, 64)]):
-        expert, expert_t = random_transitions(rng, n_e, dim, shift=0.5 + step)
-        policy, policy_t = random_transitions(rng, n_p, dim)
+        expert = random_transitions(rng, n_e, dim, shift=0.5 + step)
+        policy = random_transitions(rng, n_p, dim)
         metrics = rust.discriminator_step(expert, policy)
-        ref_metrics = ref.discriminator_step(expert_t, policy_t)
-        assert set(metrics) == set(ref_metrics)
-        for key in ref_metrics:
-            assert_close(metrics[key], ref_metrics[key], f"step {step}: {key}")
-        assert_same_state(rust, ref, f"after discriminator step {step}", stepped="disc_adam")
+        twin_metrics = twin.discriminator_step(expert, policy)
+        assert list(metrics) == list(twin_metrics)
+        for key in twin_metrics:
+            assert_close(metrics[key], twin_metrics[key], f"step {step}: {key}")
+        assert_same_state(rust, twin, f"after discriminator step {step}", stepped="disc_adam")
     count = rust.state_dict()["obs_count"]
     assert float(np.ravel(count)[0]) == (2 * (40 + 31) + 2 * 128 if normalize_obs else 0.0)
     if not normalize_obs:
@@ -295,174 +335,360 @@ def test_discriminator_steps(dim, hidden, normalize_obs):
 SHAPING_CASES = {
     "mixed": (MIXED_DEMOS, [0, 1, 2, 3, 4, 5]),
     "mixed-subset": (MIXED_DEMOS, [4, 1, 3]),
+    "repeated": (MIXED_DEMOS, [3, 1, 3]),
     "all-success": (ALL_SUCCESS, [0, 1, 2]),
     "all-failed": (ALL_FAILED, [1, 0]),
     "single-segment": (SINGLE_SEGMENT, [0, 1]),
 }
 
 
+def demo_returns(rust: RustTrainer, demos: Sequence[AnnotatedDemo]) -> np.ndarray:
+    """Sum of g over each demo's annotated steps."""
+    spans = [(states[b[0] : b[-1]]) for states, b, _ in (d.arrays() for d in demos)]
+    return np.array([rust.reward(span).sum() for span in spans])
+
+
+def with_demos(rust: RustTrainer, twin: TorchTrainer, demos, online=()) -> None:
+    for trainer in (rust, twin):
+        trainer.add_annotated_demos(demos)
+        if online:
+            trainer.add_annotated_demos(online, online=True)
+    assert rust.n_annotated == twin.n_annotated
+
+
 @pytest.mark.parametrize(("dim", "hidden"), NETS, ids=NET_IDS)
 @pytest.mark.parametrize("case", list(SHAPING_CASES))
-def test_shaping_losses_and_gradients(dim, hidden, case):
+def test_shaping_losses_and_gradients(dim, hidden, case, tmp_path):
     spec, indices = SHAPING_CASES[case]
-    rust, ref, rng = synced_pair(dim, config(hidden), warm_up=True)
-    demos, demos_t = make_demos(rng, dim, spec)
-    rust.add_annotated_demos(demos)
-    assert rust.n_annotated == len(demos)
+    rust, twin, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
+    demos = make_demos(rng, dim, spec)
+    with_demos(rust, twin, demos)
     metrics, grads = rust.shaping_gradients(indices)
-    ref_out = ref.shaping_losses([demos_t[i] for i in indices])
-    ref_metrics, ref_grads = ref.shaping_gradients([demos_t[i] for i in indices])
+    twin_metrics, twin_grads = twin.shaping_gradients(indices)
+    assert list(metrics) == list(twin_metrics)
 
     chosen = [spec[i] for i in indices]
     if case == "mixed":
-        assert ref_metrics["loss_rank"] > 0.0, "pick data where the hinge is active"
+        assert twin_metrics["loss_rank"] > 0.0, "pick data where the hinge is active"
     if all(s[2] for s in chosen) or not any(s[2] for s in chosen):
-        assert metrics["loss_rank"] == 0.0
+        assert metrics["loss_rank"] == twin_metrics["loss_rank"] == 0.0
     if all(s[1] == 1 for s in chosen):
-        assert metrics["loss_rr"] == 0.0  # no segment pairs at all
+        assert metrics["loss_rr"] == twin_metrics["loss_rr"] == 0.0  # no segment pairs at all
 
     # loss_rank is a hinge on differences of demo returns (sums of ~50 rewards): judge it against
     # their scale, not against the (possibly small) difference.
-    return_scale = float(np.max(np.abs(ref_out["demo_returns"].numpy())))
+    return_scale = float(np.max(np.abs(demo_returns(rust, [demos[i] for i in indices]))))
     for key in ("loss_r", "loss_rr", "loss_phi", "loss_shape"):
-        assert_close(metrics[key], ref_metrics[key], key)
-    assert abs(metrics["loss_rank"] - ref_metrics["loss_rank"]) <= RTOL * max(return_scale, 1.0), (
-        f"loss_rank: rust {metrics['loss_rank']!r} torch {ref_metrics['loss_rank']!r}"
+        assert_close(metrics[key], twin_metrics[key], key)
+    assert abs(metrics["loss_rank"] - twin_metrics["loss_rank"]) <= RTOL * max(return_scale, 1.0), (
+        f"loss_rank: rust {metrics['loss_rank']!r} torch {twin_metrics['loss_rank']!r}"
     )
 
     # h enters the shaping losses only through differences h_j - h_i: its output bias has no gradient.
     out_bias = f"potential.{2 * len(hidden)}.bias"
     potential_scale = max(
-        float(np.max(np.abs(v))) for k, v in ref_grads.items() if k.startswith("potential.")
+        float(np.max(np.abs(v))) for k, v in twin_grads.items() if k.startswith("potential.")
     )
-    assert abs(float(grads[out_bias][0])) <= 1e-5 * potential_scale, f"{out_bias}: {grads[out_bias]}"
-    assert_layers_close(grads, ref_grads, "d loss_shape", skip=[out_bias])
-    assert_same_state(rust, ref, "after shaping_gradients")
+    for g in (grads, twin_grads):
+        assert abs(float(g[out_bias][0])) <= 1e-5 * potential_scale, f"{out_bias}: {g[out_bias]}"
+    assert_layers_close(grads, twin_grads, "d loss_shape", skip=[out_bias])
+    assert_same_state(rust, twin, "after shaping_gradients")
 
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS[:2], ids=NET_IDS[:2])
-def test_shaping_steps(dim, hidden):
+def test_shaping_steps(dim, hidden, tmp_path):
     """Two shaping steps on different demo subsets; the normaliser must stay where it was."""
-    rust, ref, rng = synced_pair(dim, config(hidden), warm_up=True)
-    demos, demos_t = make_demos(rng, dim, MIXED_DEMOS)
-    rust.add_annotated_demos(demos)
+    rust, twin, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
+    with_demos(rust, twin, make_demos(rng, dim, MIXED_DEMOS))
     mean_before = rust.state_dict()["obs_mean"].copy()
     for step, indices in enumerate([[0, 1, 2, 3], [5, 2, 4, 1]]):
         metrics = rust.shaping_step(demo_indices=indices)
-        ref_metrics = ref.shaping_step([demos_t[i] for i in indices])
-        assert set(metrics) == set(ref_metrics)
-        for key in ref_metrics:
-            assert_close(metrics[key], ref_metrics[key], f"step {step}: {key}", atol_rel=1e-5)
-        assert_same_state(rust, ref, f"after shaping step {step}", stepped="shape_adam")
+        twin_metrics = twin.shaping_step(demo_indices=indices)
+        assert list(metrics) == list(twin_metrics)
+        for key in twin_metrics:
+            assert_close(metrics[key], twin_metrics[key], f"step {step}: {key}", atol_rel=1e-5)
+        assert_same_state(rust, twin, f"after shaping step {step}", stepped="shape_adam")
     np.testing.assert_array_equal(rust.state_dict()["obs_mean"], mean_before)
+    np.testing.assert_array_equal(twin.state_dict()["obs_mean"], mean_before)
 
 
 @pytest.mark.parametrize("only", ["w_r", "w_rr", "w_phi", "w_rank"])
-def test_each_weight_alone(only):
+def test_each_weight_alone(only, tmp_path):
     """With one non-zero weight, loss_shape is exactly that weighted loss, and so are its gradients."""
     dim, hidden = 7, (32, 16)
     weights = {"w_r": 0.0, "w_rr": 0.0, "w_phi": 0.0, "w_rank": 0.0, only: 1.7}
-    cfg = config(hidden, **weights)
-    rust, ref, rng = synced_pair(dim, cfg, warm_up=True)
-    demos, demos_t = make_demos(rng, dim, MIXED_DEMOS)
-    rust.add_annotated_demos(demos)
-    indices = list(range(len(demos)))
+    rust, twin, rng = synced_pair(dim, config(hidden, **weights), warm_up=True, tmp_dir=tmp_path)
+    with_demos(rust, twin, make_demos(rng, dim, MIXED_DEMOS))
+    indices = list(range(len(MIXED_DEMOS)))
     metrics, grads = rust.shaping_gradients(indices)
-    ref_metrics, ref_grads = ref.shaping_gradients(demos_t)
+    twin_metrics, twin_grads = twin.shaping_gradients(indices)
 
     loss_name = {"w_r": "loss_r", "w_rr": "loss_rr", "w_phi": "loss_phi", "w_rank": "loss_rank"}[only]
-    assert metrics[loss_name] > 0.0
-    assert metrics["loss_shape"] == pytest.approx(1.7 * metrics[loss_name], rel=1e-6)
-    assert_close(metrics["loss_shape"], ref_metrics["loss_shape"], "loss_shape", atol_rel=0.0)
+    for m in (metrics, twin_metrics):
+        assert m[loss_name] > 0.0
+        assert m["loss_shape"] == pytest.approx(1.7 * m[loss_name], rel=1e-6)
+    assert_close(metrics["loss_shape"], twin_metrics["loss_shape"], "loss_shape", atol_rel=0.0)
     # The other losses are still reported, unweighted.
     for key in ("loss_r", "loss_rr", "loss_phi"):
         assert metrics[key] > 0.0
-        assert_close(metrics[key], ref_metrics[key], key)
+        assert_close(metrics[key], twin_metrics[key], key)
 
     # Only the potential MLP enters loss_phi; only the reward MLP enters the other three.
     untouched = "reward." if only == "w_phi" else "potential."
-    zero = [name for name in ref_grads if name.startswith(untouched)]
+    zero = [name for name in twin_grads if name.startswith(untouched)]
     for name in zero:
         np.testing.assert_array_equal(grads[name], 0.0, err_msg=name)
+        np.testing.assert_array_equal(twin_grads[name], 0.0, err_msg=name)
     if only == "w_phi":
         zero.append("potential.4.bias")  # h enters only through differences (see above)
-    assert_layers_close(grads, ref_grads, "d loss_shape", skip=zero)
+    assert_layers_close(grads, twin_grads, "d loss_shape", skip=zero)
 
 
-def test_shaping_step_with_only_rank_keeps_potential_moving_by_weight_decay_only():
+def test_shaping_step_with_only_rank_keeps_potential_moving_by_weight_decay_only(tmp_path):
     """A parameter with a zero gradient still takes the Adam step of its weight decay (torch semantics)."""
     dim, hidden = 7, (16,)
     cfg = config(hidden, w_r=0.0, w_rr=0.0, w_phi=0.0, w_rank=1.0)
-    rust, ref, rng = synced_pair(dim, cfg, warm_up=True)
-    demos, demos_t = make_demos(rng, dim, MIXED_DEMOS)
-    rust.add_annotated_demos(demos)
+    rust, twin, rng = synced_pair(dim, cfg, warm_up=True, tmp_dir=tmp_path)
+    with_demos(rust, twin, make_demos(rng, dim, MIXED_DEMOS))
     before = net_state(rust)
     rust.shaping_step(demo_indices=[0, 1, 2, 3, 4, 5])
-    ref.shaping_step(demos_t)
+    twin.shaping_step(demo_indices=[0, 1, 2, 3, 4, 5])
     after = net_state(rust)
     assert not np.array_equal(after["potential.0.weight"], before["potential.0.weight"])
-    assert_same_state(rust, ref, "after a rank-only shaping step", stepped="shape_adam")
+    assert_same_state(rust, twin, "after a rank-only shaping step", stepped="shape_adam")
+
+
+# ------------------------------------------------------------------------------ rounds and sampling
+
+
+def rng_metadata(trainer, path: Path) -> dict[str, str]:
+    """The trainer file's RNG state and counters (which differ when the backends drew differently)."""
+    trainer.save(path)
+    with safetensors.safe_open(str(path), framework="np") as f:
+        meta = f.metadata()
+    keys = ("rng_seed", "rng_stream", "rng_word_pos", "n_rounds", "disc_adam_step", "shape_adam_step")
+    return {k: meta[k] for k in keys}
+
+
+@pytest.mark.parametrize("online", [False, True], ids=["dataset-demos", "with-online-demos"])
+def test_train_rounds_draw_the_same_minibatches_and_demos(online, tmp_path):
+    """Whole rounds, minibatches and sampled demos included, from one seed: the same draws, so the same
+    metrics up to float32 noise. With online demos, each step's demos follow the same at-most-half rule.
+
+    Tolerance: the single-step one; three rounds of 2 + 3 Adam steps do not compound the rounding beyond it
+    (measured worst 8e-7 relative over five seeds, both cases). Drawing the same rows in another order, or
+    ignoring where online demos sit among the indices, fails this test (mutation check).
+    """
+    dim = 7
+    cfg = config((32, 16), n_disc=2, n_shape=3, disc_batch_size=24, demos_per_step=3)
+    rust, twin, rng = synced_pair(dim, cfg, warm_up=False, tmp_dir=tmp_path)
+    demos = make_demos(rng, dim, MIXED_DEMOS)
+    with_demos(rust, twin, demos[:4], online=demos[4:] if online else ())
+    if online:
+        with_demos(rust, twin, demos[:1])  # dataset demos added after online ones shift their indices
+    expert = random_transitions(rng, 60, dim, shift=0.6)
+    policy = random_transitions(rng, 45, dim)
+    for round_ in range(3):
+        metrics, twin_metrics = rust.train_round(expert, policy), twin.train_round(expert, policy)
+        assert list(metrics) == list(twin_metrics)
+        assert metrics["n_shape_steps"] == twin_metrics["n_shape_steps"] == 3.0
+        for key, value in twin_metrics.items():
+            assert_close(metrics[key], value, f"round {round_}: {key}")
+    assert rust.n_rounds == twin.n_rounds == 3
+    assert rng_metadata(rust, tmp_path / "r.safetensors") == rng_metadata(twin, tmp_path / "t.safetensors")
+
+
+def test_online_demos_fill_at_most_half_of_each_torch_shaping_step():
+    """The rule of the core's sampler, observed through the torch backend's shaping steps."""
+    dim, n_data, n_online, k = 5, 4, 10, 4
+    twin = TorchTrainer(dim, config((8,), demos_per_step=k))
+    rng = np.random.default_rng(3)
+    twin.add_annotated_demos(make_demos(rng, dim, [(12, 2, True, False)] * n_data))
+    seen: list[list[int]] = []
+    select = twin._demos.select
+    twin._demos.select = lambda indices: (seen.append(list(indices)), select(indices))[1]
+    twin.shaping_step()
+    assert sorted(seen[-1]) == list(range(n_data)), "without online demos: the dataset's, as before"
+    twin.add_annotated_demos(make_demos(rng, dim, [(10, 1, False, False)] * n_online), online=True)
+    for _ in range(30):
+        twin.shaping_step()
+        indices = seen[-1]
+        assert len(indices) == k == len(set(indices))
+        assert sum(i < n_data for i in indices) == math.ceil(k / 2), indices
+        assert all(0 <= i < n_data + n_online for i in indices)
+    assert len({tuple(sorted(i)) for i in seen[1:]}) > 5, "the online half should vary"
+
+
+# -------------------------------------------------------------------------------------------- errors
+
+
+def error_of(call: Callable[[], object]) -> BaseException:
+    with pytest.raises(Exception) as info:  # any class: the caller compares both backends' errors
+        call()
+    return info.value
+
+
+def bad_calls(dim: int, demo: AnnotatedDemo, wide: AnnotatedDemo) -> dict[str, Callable]:
+    """Calls that must fail, by name; each takes a trainer."""
+    rng = np.random.default_rng(4)
+    ok, narrow = random_transitions(rng, 9, dim), random_transitions(rng, 9, dim - 1)
+    obs = random_obs(rng, 5, dim)
+    nan = obs.copy()
+    nan[2, 1] = np.nan
+    return {
+        "round without demos": lambda t: t.train_round(ok, ok),
+        "shaping step without demos": lambda t: t.shaping_step(),
+        "shaping gradients without demos": lambda t: t.shaping_gradients([0]),
+        "demo of another width": lambda t: t.add_annotated_demos([demo, wide]),
+        "expert of another width": lambda t: t.train_round(narrow, ok),
+        "policy of another width": lambda t: t.discriminator_step(ok, narrow),
+        "gradients of another width": lambda t: t.discriminator_gradients(ok, narrow),
+        "not transitions": lambda t: t.discriminator_step(obs, ok),
+        "index out of range": lambda t: (t.add_annotated_demos([demo]), t.shaping_step([0, 1])),
+        "negative index": lambda t: t.shaping_gradients([-1]),
+        "no indices": lambda t: (t.add_annotated_demos([demo]), t.shaping_step([])),
+        "float index": lambda t: t.shaping_step([0.5]),
+        "obs of another width": lambda t: t.reward(obs[:, 1:]),
+        "1-D obs": lambda t: t.potential(obs[0]),
+        "NaN obs": lambda t: t.reward(nan),
+        "NaN next_obs": lambda t: t.shaped(obs, nan, np.zeros(5)),
+        "unconvertible obs": lambda t: t.reward([["a", "b"]]),
+        "mismatched lengths": lambda t: t.shaped(obs, obs[:4], np.zeros(5)),
+        "NaN terminated": lambda t: t.shaped(obs, obs, np.full(5, np.nan)),
+    }
+
+
+def test_errors_match():
+    """The same bad input raises the same error class with the same message in both backends, and
+    leaves both unchanged (no demo of a refused batch is kept)."""
+    dim = 6
+    rng = np.random.default_rng(8)
+    demo, wide = random_demo(rng, dim, 20, 3, True), random_demo(rng, dim + 1, 20, 3, True)
+    cfg = config((8,))
+    for name, call in bad_calls(dim, demo, wide).items():
+        rust, twin = RustTrainer(dim, cfg), TorchTrainer(dim, cfg)
+        expected, got = error_of(lambda: call(rust)), error_of(lambda: call(twin))  # noqa: B023
+        assert type(got) is type(expected), f"{name}: torch {got!r}, rust {expected!r}"
+        if name not in ("float index", "not transitions", "unconvertible obs"):
+            assert str(got) == str(expected), name  # (pyo3's and numpy's wording differ in those)
+        assert rust.n_annotated == twin.n_annotated, name
+    assert error_of(lambda: RustTrainer(dim, cfg).shaping_step()).__class__ is InvalidValueError
+
+
+@pytest.mark.parametrize(
+    ("make", "error"),
+    [
+        (lambda backend: phirl_gym.Trainer(0, TrainerConfig(backend=backend)), ConfigError),
+        (lambda backend: phirl_gym.Trainer(3, TrainerConfig(disc_lr=-1.0, backend=backend)), ConfigError),
+        (lambda backend: phirl_gym.Trainer(3, TrainerConfig(hidden=(), backend=backend)), ConfigError),
+        (lambda backend: phirl_gym.Trainer.load("/nonexistent/trainer.safetensors"), ModelFileError),
+    ],
+    ids=["obs_dim 0", "negative lr", "no hidden layer", "missing file"],
+)
+@pytest.mark.parametrize("backend", ["rust", "torch"])
+def test_construction_errors_match(make, error, backend):
+    with pytest.raises(error):
+        make(backend)
+
+
+def test_torch_device_errors_are_config_errors():
+    with pytest.raises(ConfigError, match="nonsense"):
+        TorchTrainer(3, TrainerConfig(backend="torch", device="nonsense"))
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="cuda"):
+            phirl_gym.Trainer(3, TrainerConfig(backend="torch", device="cuda"))
+
+
+def test_airl_rounds_need_no_demos_in_either_backend():
+    cfg = TrainerConfig.airl(hidden=(8,), disc_batch_size=4)
+    batch = random_transitions(np.random.default_rng(1), 10, 3)
+    for trainer in (RustTrainer(3, cfg), TorchTrainer(3, cfg)):
+        metrics = trainer.train_round(batch, batch)
+        assert metrics["n_shape_steps"] == 0.0 and "loss_r" not in metrics
 
 
 # ------------------------------------------------------------------------------------------ files
 
 
-def test_rust_file_loads_in_torch(tmp_path):
-    rust, _, rng = synced_pair(19, config((32, 16)), warm_up=True)
-    net = rust.reward_net()
-    path = tmp_path / "rust.safetensors"
-    net.save(path)
-    torch_net = TorchRewardNet.load(path)
-    expected = net.state_dict()
-    got = {k: v.numpy() for k, v in torch_net.tensors().items()}
-    assert set(got) == set(expected)
-    for name in expected:
-        np.testing.assert_array_equal(got[name], expected[name], err_msg=name)
-    assert torch_net.hidden == tuple(net.hidden) and torch_net.obs_dim == net.obs_dim
-    assert torch_net.gamma == pytest.approx(net.gamma)
-    obs = random_obs(rng, 50, 19)
-    with torch.no_grad():
-        assert_close(net.reward(obs), torch_net.g(torch.from_numpy(obs)).numpy(), "g")
-        assert_close(net.potential(obs), torch_net.h(torch.from_numpy(obs)).numpy(), "h")
+def test_dispatch_builds_the_backend_of_the_config():
+    rust = phirl_gym.Trainer(5, TrainerConfig(hidden=(8,)))
+    twin = phirl_gym.Trainer(5, TrainerConfig(hidden=(8,), backend="torch"), obs_keys=["a", "b"])
+    assert type(rust) is RustTrainer and type(twin) is TorchTrainer
+    assert isinstance(rust, phirl_gym.Trainer) and isinstance(twin, phirl_gym.Trainer)
+    assert phirl_gym.Trainer(5).config.backend == "rust"
+    assert twin.config.backend == "torch" and twin.config.device == "cpu"
+    assert twin.reward_net().obs_keys == ["a", "b"]
+    assert twin.obs_dim == 5 and twin.n_rounds == 0 and twin.n_annotated == 0
 
 
-def test_trainer_file_loads_in_torch(tmp_path):
-    rust, _, _ = synced_pair(7, config((32, 16)), warm_up=True)
+def trained_torch_trainer(dim: int = 7) -> tuple[TorchTrainer, np.random.Generator]:
+    rng = np.random.default_rng(6)
+    twin = TorchTrainer(dim, config((32, 16), disc_batch_size=16, demos_per_step=2), obs_keys=["x"] * dim)
+    twin.add_annotated_demos(make_demos(rng, dim, MIXED_DEMOS[:3]))
+    twin.add_annotated_demos(make_demos(rng, dim, MIXED_DEMOS[3:]), online=True)
+    for _ in range(2):
+        twin.train_round(random_transitions(rng, 30, dim, shift=0.4), random_transitions(rng, 20, dim))
+    return twin, rng
+
+
+def test_torch_save_loads_in_rust_as_the_same_net(tmp_path):
+    twin, rng = trained_torch_trainer()
     path = tmp_path / "trainer.safetensors"
-    rust.save(path)
-    torch_net = TorchRewardNet.load(path)  # optimiser moments are ignored
-    state = rust.state_dict()
-    np.testing.assert_array_equal(torch_net.obs_mean.numpy(), state["obs_mean"])
-    assert float(torch_net.obs_count) == float(np.ravel(state["obs_count"])[0]) == 64 * 2 + 48 * 2
+    twin.save(path)
+    rust, net = RustTrainer.load(path), RewardNet.load(path)
+    state = twin.state_dict()
+    for name, value in rust.state_dict().items():
+        np.testing.assert_array_equal(value, state[name], err_msg=name)
+    assert rust.n_rounds == twin.n_rounds == 2 and rust.adam_steps == twin.adam_steps == (2, 2)
+    snapshot = twin.reward_net()
+    assert net.obs_keys == snapshot.obs_keys == ["x"] * 7
+    for name, value in net.state_dict().items():
+        np.testing.assert_array_equal(value, snapshot.state_dict()[name], err_msg=name)
+    assert net.to_bytes() == snapshot.to_bytes()
+    obs = random_obs(rng, 20, 7)
+    assert_close(net.reward(obs), twin.reward(obs), "g")
+    assert_close(net.shaped(obs, obs[::-1], np.zeros(20)), twin.shaped(obs, obs[::-1], np.zeros(20)), "f")
 
 
-def test_torch_file_loads_in_rust(tmp_path):
-    rng = np.random.default_rng(5)
-    torch_net = TorchRewardNet(7, (256, 256), gamma=0.95, obs_keys=["a", "b"], seed=3)
-    torch_net.update_normalizer(torch.from_numpy(random_obs(rng, 300, 7)))
-    path = tmp_path / "torch.safetensors"
-    torch_net.save(path)
-    net = RewardNet.load(path)
-    assert net.obs_dim == 7 and tuple(net.hidden) == (256, 256) and net.obs_keys == ["a", "b"]
-    assert net.gamma == pytest.approx(0.95)
-    for name, tensor in torch_net.tensors().items():
-        np.testing.assert_array_equal(net.state_dict()[name], tensor.numpy(), err_msg=name)
-    obs, next_obs = random_obs(rng, 40, 7), random_obs(rng, 40, 7)
-    terminated = rng.random(40) < 0.5
-    with torch.no_grad():
-        expect = torch_net.f(torch.from_numpy(obs), torch.from_numpy(next_obs), torch.from_numpy(terminated))
-    assert_close(net.shaped(obs, next_obs, terminated), expect.numpy(), "f")
-    # And the Rust bytes read back in torch are the same net.
-    again = tmp_path / "again.safetensors"
-    again.write_bytes(net.to_bytes())
-    back = TorchRewardNet.load(again)
-    for name, tensor in torch_net.tensors().items():
-        torch.testing.assert_close(back.tensors()[name], tensor, rtol=0, atol=0)
+def test_rust_save_loads_in_torch_and_both_continue_alike(tmp_path):
+    rng = np.random.default_rng(7)
+    cfg = config((32, 16), disc_batch_size=16, demos_per_step=2)
+    rust = RustTrainer(7, cfg)
+    demos = make_demos(rng, 7, MIXED_DEMOS)
+    rust.add_annotated_demos(demos)
+    batches = (random_transitions(rng, 30, 7, shift=0.4), random_transitions(rng, 20, 7))
+    rust.train_round(*batches)
+    twin = torch_twin(rust, tmp_path)
+    assert twin.n_rounds == 1 and twin.n_annotated == 0  # demos are not stored in files
+    assert_same_state(rust, twin, "loaded")
+    twin.add_annotated_demos(demos)
+    for _ in range(2):
+        metrics, twin_metrics = rust.train_round(*batches), twin.train_round(*batches)
+        for key, value in twin_metrics.items():
+            assert_close(metrics[key], value, key)
+
+
+def test_trainer_load_returns_the_backend_that_saved(tmp_path):
+    twin, _ = trained_torch_trainer()
+    twin.save(tmp_path / "torch.safetensors")
+    RustTrainer(7, config((8,))).save(tmp_path / "rust.safetensors")
+    loaded = phirl_gym.Trainer.load(tmp_path / "torch.safetensors")
+    assert type(loaded) is TorchTrainer, "the file's config names the torch backend"
+    assert loaded.config == twin.config
+    assert type(phirl_gym.Trainer.load(tmp_path / "rust.safetensors")) is RustTrainer
+    # Either backend reads either file.
+    assert type(TorchTrainer.load(tmp_path / "rust.safetensors")) is TorchTrainer
+    assert type(RustTrainer.load(tmp_path / "torch.safetensors")) is RustTrainer
+    with pytest.raises(ModelFileError):
+        TorchTrainer.load(tmp_path / "missing.safetensors")
+    twin.reward_net().save(tmp_path / "net.safetensors")
+    with pytest.raises(ModelFileError):
+        phirl_gym.Trainer.load(tmp_path / "net.safetensors")  # a reward net is not a trainer
 
 
 def test_plain_sequential_loads_the_reward_mlp(tmp_path):
     dim, hidden = 19, (32, 16)
-    rust, _, rng = synced_pair(dim, config(hidden), warm_up=True)
+    rust, _, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
     net = rust.reward_net()
     state = net.state_dict()
 
@@ -487,23 +713,47 @@ def test_plain_sequential_loads_the_reward_mlp(tmp_path):
         assert_close(net.potential(obs), potential(obs_hat).squeeze(-1).numpy(), "h via nn.Sequential")
 
 
-def test_reference_rejects_what_it_cannot_compare():
-    """The oracle itself must notice a wrongly named or shaped tensor (else parity could pass vacuously)."""
-    ref = TorchTrainer(7, config((8,)))
-    state = {k: v.numpy() for k, v in ref.net.tensors().items()}
-    bad = dict(state)
-    bad["reward.0.weight"] = bad["reward.0.weight"].T.copy()
-    with pytest.raises(ModelFileError, match=r"reward\.0\.weight"):
-        ref.load_state_dict_from_numpy(bad)
-    renamed = {k.replace("reward.", "r."): v for k, v in state.items()}
-    with pytest.raises(ModelFileError, match="missing"):
-        ref.load_state_dict_from_numpy(renamed)
+def test_core_refuses_a_state_it_cannot_take():
+    """The core must notice a wrongly named or shaped tensor (else the torch state could be saved wrong)."""
+    rust = RustTrainer(7, config((8,)))
+    state = rust.state_dict()
+    before = {k: v.copy() for k, v in state.items()}
+    bad = dict(state, **{"reward.0.weight": state["reward.0.weight"].T.copy()})
+    with pytest.raises(ShapeError, match=r"reward\.0\.weight"):
+        rust.load_state_dict(bad, (0, 0), 0)
+    with pytest.raises(InvalidValueError, match="lacks tensor 'obs_var'"):
+        rust.load_state_dict({k: v for k, v in state.items() if k != "obs_var"}, (0, 0), 0)
+    with pytest.raises(InvalidValueError, match=r"unknown tensor 'r\.0\.weight'"):
+        rust.load_state_dict(dict(state, **{"r.0.weight": state["reward.0.weight"]}), (0, 0), 0)
+    nan = dict(state, **{"potential.0.bias": np.full_like(state["potential.0.bias"], np.nan)})
+    with pytest.raises(InvalidValueError, match="non-finite"):
+        rust.load_state_dict(nan, (3, 1), 2)
+    after = rust.state_dict()
+    assert all(np.array_equal(after[k], before[k]) for k in before) and rust.adam_steps == (0, 0)
+    changed = dict(state, obs_count=np.array([5.0]))
+    rust.load_state_dict(changed, (3, 1), 2)
+    assert rust.adam_steps == (3, 1) and rust.n_rounds == 2 and rust.state_dict()["obs_count"][0] == 5.0
+
+
+def test_float64_torch_backend_runs_the_same_equations(tmp_path):
+    """The float64 torch backend (the exact-arithmetic reference of the tolerances above) agrees too."""
+    rust, _, rng = synced_pair(7, config((32, 16)), warm_up=True, tmp_dir=tmp_path)
+    rust.save(tmp_path / "t.safetensors")
+    exact = TorchTrainer.load(tmp_path / "t.safetensors", dtype=torch.float64)
+    demos = make_demos(rng, 7, MIXED_DEMOS)
+    rust.add_annotated_demos(demos)
+    exact.add_annotated_demos(demos)
+    metrics, grads = rust.shaping_gradients([0, 1, 2])
+    exact_metrics, exact_grads = exact.shaping_gradients([0, 1, 2])
+    assert_close(metrics["loss_shape"], exact_metrics["loss_shape"], "loss_shape")
+    assert_layers_close(grads, exact_grads, "d loss_shape", skip=["potential.4.bias"])
 
 
 def test_config_fields_are_all_exercised():
-    """Guard against a field added to TrainerConfig that the parity config leaves at its default."""
+    """Guard against a core field added to TrainerConfig that the parity config leaves at its default."""
     cfg, default = config((8,)), TrainerConfig()
-    same = {f.name for f in dataclasses.fields(cfg) if getattr(cfg, f.name) == getattr(default, f.name)}
+    core = TrainerConfig.core_fields()  # dataclasses.fields(TrainerConfig) less the Python-only ones
+    same = {name for name in core if getattr(cfg, name) == getattr(default, name)}
     allowed = {
         "normalize_obs",
         "n_disc",
@@ -513,4 +763,5 @@ def test_config_fields_are_all_exercised():
         "success_threshold",
         "w_r",
     }
+    assert allowed <= set(core), f"not core fields: {sorted(allowed - set(core))}"
     assert same <= allowed, f"parity config leaves these at their defaults: {sorted(same - allowed)}"

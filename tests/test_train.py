@@ -1,5 +1,6 @@
 """Run configs: per-env defaults, validation, and how `phirl train` reports a bad one."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -13,7 +14,8 @@ from stable_baselines3.common.logger import configure
 from phirl_gym import Trainer, TrainerConfig
 from phirl_gym.data.annotate import DEFAULT_SEGMENTS
 from phirl_gym.errors import ConfigError
-from phirl_gym.train import DEFAULT_RUN, OnlineAnnotationCallback, RunConfig
+from phirl_gym.periodic import OnlineAnnotationCallback
+from phirl_gym.settings import DEFAULT_RUN, DEFAULT_TRAINER, RunConfig
 
 
 def config(**fields):
@@ -22,9 +24,19 @@ def config(**fields):
 
 def test_unset_loop_fields_take_the_env_defaults():
     for env in ("pointlift", "lift"):
-        run = config(env=env)
-        assert {name: run.setting(name) for name in DEFAULT_RUN[env]} == DEFAULT_RUN[env]
-    assert config(select_episodes=3).setting("select_episodes") == 3
+        run = config(env=env).resolved()
+        assert {name: getattr(run, name) for name in DEFAULT_RUN[env]} == DEFAULT_RUN[env]
+    assert config(select_episodes=3).resolved().select_episodes == 3
+
+
+def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
+    run = config(method="airl", trainer={"n_disc": 3}, algo_kwargs={"batch_size": 64}).resolved()
+    assert run.resolved() == run
+    assert set(run.trainer) == {f.name for f in dataclasses.fields(TrainerConfig)}
+    assert run.trainer["n_disc"] == 3 and run.trainer["w_r"] == 0.0  # override kept, AIRL's weights
+    assert run.trainer["hidden"] == list(DEFAULT_TRAINER["pointlift"]["hidden"])
+    assert run.algo_kwargs["batch_size"] == 64 and run.algo_kwargs["learning_starts"] == 1000
+    assert RunConfig.from_dict(json.loads(run.to_json())) == run  # what config.json holds compares equal
 
 
 @pytest.mark.parametrize(

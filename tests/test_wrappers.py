@@ -4,7 +4,7 @@ import pytest
 from stable_baselines3.common.env_util import make_vec_env
 
 import phirl_gym  # noqa: F401
-from phirl_gym import RewardNet, ShapeError, Trainer, TrainerConfig
+from phirl_gym import ConfigError, ModelFileError, RewardNet, ShapeError, Trainer, TrainerConfig
 from phirl_gym.wrappers import PHIRLReward, PHIRLVecReward
 
 
@@ -68,3 +68,116 @@ def test_vec_wrapper_scores_all_envs_at_once_with_terminal_observations():
         obs = new_obs
     assert saw_done
     assert len(wrapped.pop_records()) == 6 and wrapped.records == []
+
+
+# ------------------------------------------------------------------ specs, model paths, registered ids
+
+
+def saved_net(tmp_path, env_id="phirl_gym/PointLift-v0", seed=5):
+    env = gym.make(env_id)
+    net = RewardNet(env.observation_space.shape[0], hidden=[8], seed=seed, obs_keys=env.unwrapped.obs_keys)
+    path = tmp_path / "reward.safetensors"
+    net.save(path)
+    return env, net, path
+
+
+def check_rewards(env, net, kind="f", steps=25, seed=0):
+    """Step ``env`` and compare every reward with the net's on the same transition."""
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    for _ in range(steps):
+        next_obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        expected = (
+            net.shaped(obs[None], next_obs[None], [terminated]) if kind == "f" else net.reward(obs[None])
+        )
+        assert reward == pytest.approx(float(expected[0]), rel=1e-6, abs=1e-7)
+        assert "env_reward" in info
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+
+
+def phirl_wrappers(env):
+    found = []
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, PHIRLReward):
+            found.append(env)
+        env = env.env
+    return found
+
+
+def test_a_model_path_is_recorded_and_the_spec_rebuilds_the_wrapped_env(tmp_path):
+    env, net, path = saved_net(tmp_path)
+    wrapped = PHIRLReward(gym.make("phirl_gym/PointLift-v0", horizon=20), path, reward="f")
+    check_rewards(wrapped, net)
+    spec = wrapped.spec
+    assert spec.additional_wrappers[-1].kwargs == {"reward_model": str(path), "reward": "f"}
+    for again in (gym.make(spec), gym.make(gym.envs.registration.EnvSpec.from_json(spec.to_json()))):
+        assert len(phirl_wrappers(again)) == 1 and again.unwrapped.horizon == 20
+        check_rewards(again, net)
+    check_rewards(PHIRLReward(env, tmp_path), net)  # a run directory: its reward.safetensors
+
+
+def test_wrappers_named_by_import_path_and_kwargs_work(tmp_path):
+    """gymnasium's `additional_wrappers` (and rl-zoo's `env_wrapper`) name the class and its kwargs."""
+    _, net, path = saved_net(tmp_path)
+    wrapper = gym.envs.registration.WrapperSpec(
+        "PHIRLReward", "phirl_gym.wrappers:PHIRLReward", {"reward_model": str(path), "reward": "g"}
+    )
+    spec = gym.spec("phirl_gym/PointLift-v0")
+    env = gym.make(gym.envs.registration.EnvSpec(spec.id, spec.entry_point, additional_wrappers=(wrapper,)))
+    check_rewards(env, net, kind="g")
+
+
+def test_a_reward_net_object_is_recorded_by_value(tmp_path):
+    env, net, _ = saved_net(tmp_path)
+    for wrapped in (PHIRLReward(env, net), gym.make("phirl_gym/PointLift-v0", reward_model=net)):
+        again = gym.make(wrapped.spec)
+        assert len(phirl_wrappers(again)) == 1
+        check_rewards(again, net)
+
+
+@pytest.mark.parametrize("kind", ["f", "g"])
+def test_registered_ids_take_a_reward_model(tmp_path, kind):
+    _, net, path = saved_net(tmp_path)
+    env = gym.make("phirl_gym/PointLift-v0", reward_model=str(path), reward=kind, horizon=15)
+    assert len(phirl_wrappers(env)) == 1 and env.unwrapped.horizon == 15
+    check_rewards(env, net, kind)
+    assert env.spec.kwargs["reward_model"] == str(path)
+    again = gym.make(gym.envs.registration.EnvSpec.from_json(env.spec.to_json()))
+    assert len(phirl_wrappers(again)) == 1
+    check_rewards(again, net, kind)
+    plain = gym.make("phirl_gym/PointLift-v0")
+    assert phirl_wrappers(plain) == [] and plain.spec.additional_wrappers == ()
+
+
+def test_registered_lift_takes_a_reward_model(tmp_path):
+    _, net, path = saved_net(tmp_path, "phirl_gym/Lift-v0")
+    env = gym.make("phirl_gym/Lift-v0", reward_model=path, horizon=5)
+    assert len(phirl_wrappers(env)) == 1
+    check_rewards(env, net, steps=3)
+
+
+def test_a_bad_model_path_is_a_one_line_model_file_error(tmp_path):
+    env = gym.make("phirl_gym/PointLift-v0")
+    missing = tmp_path / "nope.safetensors"
+    junk = tmp_path / "junk.safetensors"
+    junk.write_text("not a model\n")
+    for bad in (missing, junk):
+        with pytest.raises(ModelFileError, match=bad.name) as err:
+            PHIRLReward(env, bad)
+        assert "\n" not in str(err.value)
+        with pytest.raises(ModelFileError, match=bad.name):
+            gym.make("phirl_gym/PointLift-v0", reward_model=str(bad))
+    with pytest.raises(TypeError, match="reward_model"):
+        PHIRLReward(env, 42)
+    with pytest.raises(ConfigError, match="reward_model"):
+        gym.make("phirl_gym/PointLift-v0", reward="g")
+
+
+def test_env_ids_have_one_definition():
+    from phirl_gym.data import operators
+    from phirl_gym.envs import ENV_IDS, pointlift
+
+    assert operators.ENV_IDS is ENV_IDS and ENV_IDS["pointlift"] == pointlift._ENV_NAME
+    assert all(env_id in gym.registry for env_id in ENV_IDS.values())

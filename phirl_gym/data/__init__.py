@@ -6,7 +6,7 @@ holds progress annotations (the project JSON format and the paper authors' per-d
 summarises either kind of file.
 """
 
-from phirl_gym.data._atomic import atomic_path
+from phirl_gym.data._atomic import atomic_path, write_atomic
 from phirl_gym.data.annotations import (
     AnnotationSet,
     DemoAnnotation,
@@ -28,5 +28,6 @@ __all__ = [
     "read_robomimic",
     "save_annotations",
     "to_annotated_demos",
+    "write_atomic",
     "write_robomimic",
 ]

@@ -1,7 +1,7 @@
 """Progress annotations of demonstrations: one Python object for two file formats.
 
-Convention (ARCHITECTURE.md section 3). A demo of ``N`` steps has ``N + 1`` states: state ``t < N`` is
-``obs[t]`` (before action ``t``) and state ``N`` is the last ``next_obs`` (see
+Convention (docs/method.md, "Notation and inputs"). A demo of ``N`` steps has ``N + 1`` states: state
+``t < N`` is ``obs[t]`` (before action ``t``) and state ``N`` is the last ``next_obs`` (see
 :meth:`phirl_gym.data.robomimic.RobomimicDataset.demo_states`). It is cut into ``K`` contiguous segments
 with boundaries ``b_0 < b_1 < ... < b_K``; segment ``k`` covers actions ``b_{k-1} .. b_k - 1`` and the
 annotator gives the progress in [0, 100] of each boundary state. In a :class:`Segment`, ``start_step`` and

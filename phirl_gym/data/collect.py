@@ -57,7 +57,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from phirl_gym.data.operators import ENV_IDS, ENV_KINDS, EnvKind, ScriptedOperator, Skill, run_episode
+from phirl_gym.data.operators import ENV_KINDS, EnvKind, ScriptedOperator, Skill, run_episode
+from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError, PhirlError
 
 Preset = Literal["ph", "mh"]

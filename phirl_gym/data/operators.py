@@ -66,6 +66,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -76,7 +77,6 @@ Skill = Literal["better", "okay", "worse"]
 ENV_KINDS: tuple[EnvKind, ...] = ("lift", "pointlift")
 SKILLS: tuple[Skill, ...] = ("better", "okay", "worse")
 FAILURE_KINDS: tuple[str, ...] = ("missed_grasp", "dropped", "timeout")
-ENV_IDS: dict[EnvKind, str] = {"lift": "phirl_gym/Lift-v0", "pointlift": "phirl_gym/PointLift-v0"}
 
 
 @dataclass(frozen=True)

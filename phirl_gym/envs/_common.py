@@ -1,4 +1,4 @@
-"""Pieces shared by the two environments: the task state, the progress oracle and input checks."""
+"""Pieces shared by the two environments: the task state, the progress oracle, input checks, resume."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import logging
 import math
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
 
 from phirl_gym.errors import InvalidValueError, ShapeError
@@ -152,3 +153,30 @@ def check_state(state: object, size: int, env_name: str) -> np.ndarray:
     if not np.isfinite(arr).all():
         raise InvalidValueError(f"{env_name}: state: contains NaN or infinity")
     return arr
+
+
+class ResumableEnv(gym.Env):
+    """An env whose whole state (simulator, RNG, step counter) can be saved and restored (checkpoints).
+
+    Subclasses provide ``get_state`` / ``set_state`` (the simulator state) and count steps in ``_t``.
+    """
+
+    _t: int = 0
+
+    def get_state(self) -> np.ndarray:
+        """The simulator state."""
+        raise NotImplementedError
+
+    def set_state(self, state: np.ndarray) -> np.ndarray:
+        """Restore a simulator state; returns its observation."""
+        raise NotImplementedError
+
+    def resume_state(self) -> dict[str, object]:
+        """Everything needed to continue this episode exactly: simulator state, RNG state, step count."""
+        return {"state": self.get_state(), "rng": self.np_random.bit_generator.state, "t": self._t}
+
+    def load_resume_state(self, state: dict[str, object]) -> None:
+        """Restore :meth:`resume_state` (the env must have been reset once)."""
+        self.set_state(np.asarray(state["state"]))
+        self.np_random.bit_generator.state = state["rng"]
+        self._t = int(state["t"])  # type: ignore[call-overload]

@@ -17,7 +17,8 @@ with contextlib.suppress(ImportError):
 import robosuite
 from robosuite.controllers import load_composite_controller_config
 
-from phirl_gym.envs._common import TaskState, check_action, check_state, staged_progress
+from phirl_gym.envs import ENV_IDS
+from phirl_gym.envs._common import ResumableEnv, TaskState, check_action, check_state, staged_progress
 from phirl_gym.errors import ConfigError
 
 #: Default observation keys (robomimic names), 10 + 3 + 4 + 2 = 19 values.
@@ -37,7 +38,7 @@ REACH_LENGTH = 0.1
 #: cube's half size: the fingers straddle the cube).
 GRASP_ZONE = 0.02
 
-_ENV_NAME = "phirl_gym/Lift-v0"
+_ENV_NAME = ENV_IDS["lift"]
 
 
 def _obs_bound(key: str) -> float:
@@ -45,7 +46,7 @@ def _obs_bound(key: str) -> float:
     return 1.0 if key.endswith(("quat", "quat_site", "_cos", "_sin")) else 10.0
 
 
-class LiftEnv(gym.Env):
+class LiftEnv(ResumableEnv):
     """robosuite Lift with a Panda arm: lift the red cube off the table.
 
     A thin gymnasium layer over ``robosuite.make("Lift", robots="Panda", ...)`` with robosuite's default

@@ -8,7 +8,8 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from phirl_gym.envs._common import TaskState, check_action, check_state, staged_progress
+from phirl_gym.envs import ENV_IDS
+from phirl_gym.envs._common import ResumableEnv, TaskState, check_action, check_state, staged_progress
 from phirl_gym.errors import ConfigError
 
 #: Largest gripper displacement per step along each axis (action 1.0).
@@ -47,10 +48,10 @@ DEFAULT_OBS_KEYS: tuple[str, ...] = ("object", "robot0_eef_pos", "robot0_gripper
 #: Layout of the flat state vector.
 STATE_SIZE = 8  # eef xyz, block xyz, closed fraction, grasped flag
 
-_ENV_NAME = "phirl_gym/PointLift-v0"
+_ENV_NAME = ENV_IDS["pointlift"]
 
 
-class PointLiftEnv(gym.Env):
+class PointLiftEnv(ResumableEnv):
     """A point gripper reaches a block on a table, grasps it and lifts it; ~70,000 steps/s on one core.
 
     Same structure, observation names and extra methods as :class:`phirl_gym.envs.LiftEnv`, at the scale

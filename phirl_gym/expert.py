@@ -1,0 +1,92 @@
+"""Demonstration transitions as the discriminator and the replay buffer read them."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from phirl_gym._core import AnnotatedDemo
+from phirl_gym.data import load_annotations, read_robomimic, to_annotated_demos
+
+
+@dataclass
+class ExpertData:
+    """Demonstration transitions as flat float32 arrays.
+
+    ``terminated`` is 0 everywhere for tasks like Lift that end only by time limit.
+    """
+
+    obs: np.ndarray
+    actions: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.obs = np.ascontiguousarray(self.obs, np.float32)
+        self.next_obs = np.ascontiguousarray(self.next_obs, np.float32)
+        self.actions = np.ascontiguousarray(self.actions, np.float32)
+        self.terminated = np.ascontiguousarray(self.terminated, np.float32)
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    @classmethod
+    def from_dataset(cls, dataset: Any, obs_keys: list[str] | None = None) -> ExpertData:
+        """Every transition of a :class:`~phirl_gym.data.RobomimicDataset`.
+
+        ``terminated`` is 0: the tasks here end only by time limit.
+        """
+        obs = np.concatenate([dataset.flat_obs(d, obs_keys) for d in dataset.demos])
+        next_obs = np.concatenate([dataset.flat_next_obs(d, obs_keys) for d in dataset.demos])
+        actions = np.concatenate([d.actions for d in dataset.demos])
+        return cls(obs, actions, next_obs, np.zeros(len(obs), np.float32))
+
+
+@dataclass
+class Demonstrations:
+    """A dataset read for training: its transitions, its annotated demos and the obs keys used."""
+
+    expert: ExpertData
+    annotated: list[AnnotatedDemo]
+    obs_keys: list[str]
+    dataset: Any
+
+    @property
+    def obs_dim(self) -> int:
+        """Width of one observation."""
+        return int(self.expert.obs.shape[1])
+
+
+def load_demonstrations(
+    env_id: str,
+    dataset: str | os.PathLike[str],
+    annotations: str | os.PathLike[str] | None = None,
+    filter_key: str | None = None,
+) -> Demonstrations:
+    """Read a robomimic dataset (and its progress annotations) with the obs keys of the env ``env_id``.
+
+    Args:
+        env_id: A registered env whose ``obs_keys`` select the dataset's observations.
+        dataset: robomimic HDF5 file.
+        annotations: Progress annotations (project JSON or the authors' folder); None for none.
+        filter_key: Use only the demos of this dataset mask.
+
+    Raises:
+        DatasetError: The dataset is unreadable or lacks a key.
+        AnnotationError: The annotations are unreadable or do not fit the dataset.
+    """
+    env = gym.make(env_id)
+    obs_keys = list(env.unwrapped.obs_keys)
+    env.close()
+    data = read_robomimic(dataset, obs_keys=obs_keys, filter_key=filter_key)
+    annotated = []
+    if annotations is not None:
+        annotated = to_annotated_demos(load_annotations(annotations), data, obs_keys)
+    return Demonstrations(ExpertData.from_dataset(data, obs_keys), annotated, obs_keys, data)
+
+
+__all__ = ["Demonstrations", "ExpertData", "load_demonstrations"]

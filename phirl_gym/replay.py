@@ -1,0 +1,96 @@
+"""SAC's replay buffer for PHIRL: rewards from the live reward net at sample time, demonstrations inside."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
+
+from phirl_gym.expert import ExpertData
+from phirl_gym.wrappers import RewardSource
+
+
+class PHIRLReplayBuffer(ReplayBuffer):
+    """A replay buffer whose sampled rewards come from the live reward net, never from storage.
+
+    :class:`~phirl_gym.callbacks.SACPHIRLCallback` sets :attr:`reward_source` (the trainer) when training
+    starts; until then the stored rewards are returned. :meth:`add_expert` writes demonstration
+    transitions at the start of the buffer (as in DAC); the buffer then knows which rows are policy
+    samples (:meth:`recent_policy_transitions`).
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.reward_source: RewardSource | None = None
+        self.reward_kind = "f"
+        self.expert_rows = 0
+        """Rows at the start of the buffer that hold demonstrations (until it wraps)."""
+
+    def add_expert(self, expert: ExpertData) -> int:
+        """Write demonstration transitions at the start of the (empty) buffer; returns the rows used.
+
+        At most half the buffer is used. Their rewards are computed at sample time like any other's.
+
+        Raises:
+            ValueError: The buffer already holds transitions.
+        """
+        if self.pos != 0 or self.full:
+            raise ValueError("add_expert: the replay buffer must be empty")
+        rows = min(len(expert) // self.n_envs, self.buffer_size // 2)
+        n, shape = rows * self.n_envs, (rows, self.n_envs)
+        self.observations[:rows] = expert.obs[:n].reshape(*shape, -1)
+        self.next_observations[:rows] = expert.next_obs[:n].reshape(*shape, -1)
+        self.actions[:rows] = expert.actions[:n].reshape(*shape, -1)
+        self.rewards[:rows] = 0.0
+        self.dones[:rows] = expert.terminated[:n].reshape(shape)
+        self.timeouts[:rows] = 0.0
+        self.pos = self.expert_rows = rows
+        return rows
+
+    def n_policy_rows(self) -> int:
+        """Rows that hold policy transitions."""
+        return self.buffer_size if self.full else self.pos - self.expert_rows
+
+    def recent_policy_transitions(self, window: int) -> tuple[np.ndarray, ...]:
+        """``(obs, next_obs, actions, terminated)`` of the last ``window`` rows of policy transitions.
+
+        Until the buffer wraps, the demonstration rows are never among them. Arrays are flat over the
+        sub-environments; ``terminated`` excludes time-limit truncation.
+        """
+        end = self.pos  # the next write position: the newest transition is end - 1
+        start = end - window if self.full else max(end - window, self.expert_rows)
+        steps = np.arange(start, end) % self.buffer_size
+        obs = self.observations[steps].reshape(-1, *self.obs_shape)
+        next_obs = self.next_observations[steps].reshape(-1, *self.obs_shape)
+        actions = self.actions[steps].reshape(-1, self.action_dim)
+        terminated = (self.dones[steps] * (1 - self.timeouts[steps])).reshape(-1)
+        return obs, next_obs, actions, terminated
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        samples = super()._get_samples(batch_inds, env)
+        if self.reward_source is None:
+            return samples
+        obs = samples.observations.cpu().numpy()
+        next_obs = samples.next_observations.cpu().numpy()
+        terminated = samples.dones.cpu().numpy().reshape(-1)
+        if self.reward_kind == "g":
+            rewards = self.reward_source.reward(obs)
+        else:
+            rewards = self.reward_source.shaped(obs, next_obs, terminated)
+        return samples._replace(rewards=torch.as_tensor(rewards.reshape(-1, 1), device=self.device))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.pop("reward_source", None)  # the trainer is saved on its own (safetensors)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.reward_source = None
+
+
+__all__ = ["PHIRLReplayBuffer"]

@@ -1,0 +1,218 @@
+"""Every setting of a training run in one place: :class:`RunConfig` and its per-env defaults.
+
+A run's settings come from three layers, resolved once by :meth:`RunConfig.resolved`: the field
+defaults of :class:`RunConfig` and :class:`~phirl_gym.TrainerConfig`, the per-env tables below
+(:data:`DEFAULT_RUN`, :data:`DEFAULT_TRAINER`, :data:`DEFAULT_ALGO`), then what the user gave. A run
+stores the resolved config as ``config.json``, so it says what it actually used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from phirl_gym._typecheck import check_types
+from phirl_gym.config import TrainerConfig
+from phirl_gym.envs import ENV_IDS
+from phirl_gym.errors import ConfigError
+
+#: Trainer defaults per env. PointLift's run eight discriminator and eight shaping steps, both at lr
+#: 3e-4, every 50 env steps; README.md has the measurements behind them.
+DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
+    "pointlift": {
+        "hidden": (64, 64),
+        "disc_lr": 3e-4,
+        "shape_lr": 3e-4,
+        "disc_batch_size": 256,
+        "n_disc": 8,
+        "n_shape": 8,
+    },
+    "lift": {
+        "hidden": (256, 256),
+        "disc_lr": 3e-4,
+        "shape_lr": 1e-3,
+        "disc_batch_size": 256,
+        "n_disc": 1,
+        "n_shape": 8,
+    },
+}
+#: Loop defaults per env (the RunConfig fields whose default is None). PointLift's training success rises
+#: and collapses as the learned reward moves, so its runs evaluate the policy every 1000 steps (20
+#: episodes in lockstep, ~0.03 s) and keep the best as ``policy.zip``.
+DEFAULT_RUN: dict[str, dict[str, Any]] = {
+    "pointlift": {
+        "update_every": 50,
+        "policy_window": 1000,
+        "select_every": 1000,
+        "select_episodes": 20,
+        "online_every": 0,
+    },
+    "lift": {
+        "update_every": 100,
+        "policy_window": 5000,
+        "select_every": 50_000,
+        "select_episodes": 10,
+        "online_every": 0,
+    },
+}
+#: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
+#: instead of a few per tensor): ~10% faster PointLift SAC steps here (4.6 against 5.2 ms).
+DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
+    ("pointlift", "sac"): {
+        "learning_starts": 1000,
+        "policy_kwargs": {"net_arch": [64, 64], "optimizer_kwargs": {"fused": True}},
+    },
+    ("pointlift", "ppo"): {"n_steps": 1024, "batch_size": 256, "policy_kwargs": {"net_arch": [64, 64]}},
+    ("lift", "sac"): {
+        "learning_starts": 1000,
+        "policy_kwargs": {"net_arch": [256, 256], "optimizer_kwargs": {"fused": True}},
+    },
+    ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
+}
+
+#: Loop settings that must be whole numbers of at least this much.
+_LOWEST = {
+    "timesteps": 1,
+    "n_envs": 1,
+    "update_every": 1,
+    "policy_window": 1,
+    "select_every": 0,
+    "select_episodes": 1,
+    "online_every": 0,
+    "online_rollouts": 1,
+    "checkpoint_every": 0,
+    "torch_threads": 1,
+}
+_CHOICES = {"env": tuple(ENV_IDS), "method": ("phirl", "airl"), "algo": ("sac", "ppo"), "reward": ("f", "g")}
+
+
+@dataclass
+class RunConfig:
+    """Everything that defines a training run (stored resolved as ``config.json``; a resume must match it).
+
+    Fields whose default is None take the env's value from :data:`DEFAULT_RUN` (:meth:`resolved`).
+    """
+
+    env: str = "pointlift"
+    """``lift`` or ``pointlift``."""
+    dataset: str = ""
+    """robomimic HDF5 file of demonstrations."""
+    annotations: str = ""
+    """Progress annotations (project JSON file or the authors' folder); unused by AIRL."""
+    method: str = "phirl"
+    """``phirl`` or ``airl`` (the same run with every shaping weight 0)."""
+    algo: str = "sac"
+    """``sac`` or ``ppo``."""
+    timesteps: int = 30_000
+    """Env steps to train for."""
+    seed: int = 0
+    """Seeds the policy, the environments, the trainer and the callback."""
+    n_envs: int = 1
+    """Parallel environments (in one process)."""
+    horizon: int | None = None
+    """Episode length (default: the env's own, 300 for Lift, 50 for PointLift)."""
+    filter_key: str | None = None
+    """Use only the demos of this dataset mask."""
+    trainer: dict[str, Any] = field(default_factory=dict)
+    """TrainerConfig fields overriding the env's defaults (resolved: every field). Its ``seed`` is always
+    the run's ``seed``."""
+    algo_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of the SB3 algorithm overriding the env's defaults (resolved: merged)."""
+    update_every: int | None = None
+    """SAC: env steps between PHIRL rounds."""
+    policy_window: int | None = None
+    """SAC: recent replay rows (each holds ``n_envs`` transitions) a round's policy set is drawn from
+    (recent, so that their actions are close to the current policy's)."""
+    expert_in_replay: bool = True
+    """SAC: put the demonstration transitions into the replay buffer too (as in DAC); their rewards are
+    computed at sample time like every other transition."""
+    normalize_reward: bool = True
+    """PPO: divide relabelled rewards by their running std."""
+    reward: str = "f"
+    """Reward the policy is trained on: ``f`` (AIRL's) or ``g``."""
+    checkpoint_every: int = 10_000
+    """Env steps between checkpoints (0: none)."""
+    torch_threads: int = 1
+    """Threads of torch (small policy nets run fastest single-threaded)."""
+    select_every: int | None = None
+    """Every this many env steps, evaluate the deterministic policy on ``select_episodes`` episodes of a
+    separate env (fixed seed) and keep the best one as ``policy.zip`` (the last is ``policy_last.zip``), as
+    the paper picks its best models; 0 keeps the last policy."""
+    select_episodes: int | None = None
+    """Episodes of each selection evaluation."""
+    online_every: int | None = None
+    """PHIRL's optional online step (Algorithm 1, line 10): every this many env steps the policy plays
+    ``online_rollouts`` episodes in a separate env, simulated annotators label them from the env's oracle
+    progress, and they join the annotated demos; 0: off (method phirl only)."""
+    online_rollouts: int = 1
+    """Episodes annotated at each online step."""
+
+    def resolved(self) -> RunConfig:
+        """This config with every default filled in: loop fields, the full trainer config, SB3 kwargs.
+
+        Idempotent (``c.resolved().resolved() == c.resolved()``) and JSON-plain (lists, not tuples).
+
+        Raises:
+            ConfigError: An unknown env or algo, or an invalid trainer field.
+        """
+        self._check_choices()
+        loop = {name: value for name, value in DEFAULT_RUN[self.env].items() if getattr(self, name) is None}
+        return dataclasses.replace(
+            self,
+            **loop,
+            trainer=_plain(self.trainer_config().to_dict()),
+            algo_kwargs=_plain({**DEFAULT_ALGO[(self.env, self.algo)], **self.algo_kwargs}),
+        )
+
+    def trainer_config(self) -> TrainerConfig:
+        """The trainer config: env defaults, then overrides, then AIRL's zero shaping weights."""
+        self._check_choices()
+        config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
+        if self.method == "airl":
+            config = dataclasses.replace(config, w_r=0.0, w_rr=0.0, w_phi=0.0, w_rank=0.0)
+        return config
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first invalid field."""
+        self._check_choices()
+        resolved = self.resolved()
+        for name, low in _LOWEST.items():
+            value = getattr(resolved, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not self.dataset:
+            raise ConfigError("a dataset is required (--dataset)")
+        if self.method == "phirl" and not self.annotations:
+            raise ConfigError("method phirl needs progress annotations (--annotations)")
+        if self.method == "airl" and resolved.online_every:
+            raise ConfigError("online_every: the online step annotates for PHIRL's shaping; AIRL has none")
+
+    def _check_choices(self) -> None:
+        for name, allowed in _CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of the run's env (its horizon, when the config sets one)."""
+        return {} if self.horizon is None else {"horizon": self.horizon}
+
+    def to_json(self) -> str:
+        """Stable JSON text."""
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """Build from a dict (parsed JSON), refusing unknown fields and values of the wrong type by name."""
+        check_types(cls, data)
+        check_types(TrainerConfig, data.get("trainer", {}), prefix="trainer.")
+        return cls(**data)
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as JSON would give it back (tuples become lists), so stored and fresh configs compare."""
+    return json.loads(json.dumps(value))
+
+
+__all__ = ["DEFAULT_ALGO", "DEFAULT_RUN", "DEFAULT_TRAINER", "RunConfig"]

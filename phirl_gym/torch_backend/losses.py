@@ -1,0 +1,164 @@
+"""The AIRL discriminator loss and the four progress-shaping losses in torch, differentiated by autograd.
+
+The same definitions as ``rust/airl.rs`` and ``rust/shaping.rs`` (which derive their gradients by hand):
+
+* ``BCE(t, x) = softplus(x) - t·x``, binary cross-entropy of logit ``x`` against a soft target ``t``;
+* discriminator: logits ``f(s, a, s') - log π(a|s)``, loss ``½·mean_demo BCE(1 - ε/2, ·) + ½·mean_policy
+  BCE(ε/2, ·)`` (balanced whatever the two batch sizes; ``ε`` is the label smoothing);
+* with segment returns ``G_k = Σ g(ŝ_t)`` over the steps of segment ``k`` and ``h_k = h(ŝ_{b_k})``:
+  ``loss_r = mean_k BCE(σ(κΔp̂_k), G_k)`` (eq. 5), ``loss_rr = mean BCE(σ(κ(Δp̂_i − Δp̂_j)), G_i − G_j)``
+  over segment pairs of one demo (eq. 6), ``loss_phi = mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)`` over
+  boundary pairs of one demo (eq. 7), and ``loss_rank = mean_failed max(0, G(d) − min_successful G(d') +
+  margin)`` (eq. 8, 0 unless the step holds both kinds). Pairs never mix demos; terms pool over the step.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F  # noqa: N812 (torch convention)
+
+from phirl_gym.config import TrainerConfig
+from phirl_gym.torch_backend.demos import StepDemos
+from phirl_gym.torch_backend.inputs import TransitionTensors
+from phirl_gym.torch_backend.net import TorchRewardNet
+
+
+def soft_bce_with_logits(target: torch.Tensor, logit: torch.Tensor) -> torch.Tensor:
+    """Elementwise ``softplus(logit) - target * logit``: the stable BCE of ``logit`` against ``target``."""
+    return F.softplus(logit) - target * logit
+
+
+class DiscriminatorLoss(NamedTuple):
+    """One discriminator evaluation (tensors on the net's device)."""
+
+    loss: torch.Tensor
+    """0-d, differentiable."""
+    correct_expert: torch.Tensor
+    """Number of demonstration logits > 0."""
+    correct_policy: torch.Tensor
+    """Number of policy logits < 0."""
+    logits: torch.Tensor
+    """``(n_expert + n_policy,)`` detached logits, demonstrations first."""
+
+
+def discriminator_loss(
+    net: TorchRewardNet, expert: TransitionTensors, policy: TransitionTensors, label_smoothing: float
+) -> DiscriminatorLoss:
+    """The AIRL discriminator loss of ``net`` on demonstration (label 1) and policy (label 0) transitions.
+
+    Args:
+        net: The reward net (its normaliser is not updated here).
+        expert: Demonstration transitions.
+        policy: Policy transitions.
+        label_smoothing: ``ε``: targets ``1 - ε/2`` and ``ε/2``.
+
+    Returns:
+        The loss and the counts of correctly classified transitions.
+    """
+    both = TransitionTensors.cat(expert, policy)
+    logits = net.shaped(both.obs, both.next_obs, both.terminated) - both.log_pi.to(net.dtype)
+    logit_e, logit_p = logits[: len(expert)], logits[len(expert) :]
+    half = 0.5 * label_smoothing
+    loss_e = soft_bce_with_logits(torch.full_like(logit_e, 1.0 - half), logit_e).mean()
+    loss_p = soft_bce_with_logits(torch.full_like(logit_p, half), logit_p).mean()
+    return DiscriminatorLoss(
+        loss=0.5 * loss_e + 0.5 * loss_p,
+        correct_expert=(logit_e > 0).sum(),
+        correct_policy=(logit_p < 0).sum(),
+        logits=logits.detach(),
+    )
+
+
+def reward_loss(returns: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Eq. 5: ``mean_k BCE(σ(κΔp̂_k), G_k)`` over every segment of the step."""
+    return soft_bce_with_logits(target, returns).mean()
+
+
+def reward_pairs_loss(
+    returns: torch.Tensor, pairs: tuple[torch.Tensor, torch.Tensor], target: torch.Tensor
+) -> torch.Tensor:
+    """Eq. 6: ``mean BCE(σ(κ(Δp̂_i − Δp̂_j)), G_i − G_j)`` over segment pairs; 0 when there are none."""
+    i, j = pairs
+    if i.numel() == 0:
+        return returns.new_zeros(())
+    return soft_bce_with_logits(target, returns[i] - returns[j]).mean()
+
+
+def potential_pairs_loss(
+    potentials: torch.Tensor, pairs: tuple[torch.Tensor, torch.Tensor], target: torch.Tensor
+) -> torch.Tensor:
+    """Eq. 7: ``mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)`` over boundary pairs ``i < j`` of one demo."""
+    i, j = pairs
+    return soft_bce_with_logits(target, potentials[j] - potentials[i]).mean()
+
+
+def rank_loss(
+    demo_returns: torch.Tensor, successful: torch.Tensor, failed: torch.Tensor, margin: float
+) -> torch.Tensor:
+    """Eq. 8: failed demos must earn less than the worst successful one (hinge with ``margin``).
+
+    Args:
+        demo_returns: ``(n_demos,)`` return of each demo of the step.
+        successful: Indices of the successful demos.
+        failed: Indices of the failed demos.
+        margin: Margin of the hinge.
+
+    Returns:
+        ``mean_failed max(0, G(d) − min_successful G(d') + margin)``; 0 unless both kinds are present. The
+        gradient reaches the first successful demo of least return only, as in the core.
+    """
+    if successful.numel() == 0 or failed.numel() == 0:
+        return demo_returns.new_zeros(())
+    success_returns = demo_returns[successful]
+    worst = success_returns[torch.argmin(success_returns)]
+    return F.relu(demo_returns[failed] - worst + margin).mean()
+
+
+class ShapingLosses(NamedTuple):
+    """The unweighted losses of one shaping evaluation and their weighted sum (0-d tensors)."""
+
+    r: torch.Tensor
+    rr: torch.Tensor
+    phi: torch.Tensor
+    rank: torch.Tensor
+    total: torch.Tensor
+    demo_returns: torch.Tensor
+    """``(n_demos,)`` detached return of each demo of the step."""
+
+
+def shaping_losses(net: TorchRewardNet, step: StepDemos, config: TrainerConfig) -> ShapingLosses:
+    """The four progress losses over the step's demos and ``w_r·r + w_rr·rr + w_phi·phi + w_rank·rank``.
+
+    Args:
+        net: The reward net (normaliser as it is).
+        step: The demos of the step.
+        config: Weights (``w_*``) and ``rank_margin``; ``κ`` and the success threshold are in ``step``.
+
+    Returns:
+        The losses, differentiable.
+    """
+    g = net.g(net.normalize(step.g_states))
+    returns = g.new_zeros(step.n_segments).index_add(0, step.row_segment, g)
+    potentials = net.h(net.normalize(step.boundary_states))
+    demo_returns = returns.new_zeros(step.n_demos).index_add(0, step.segment_demo, returns)
+    r = reward_loss(returns, step.r_target)
+    rr = reward_pairs_loss(returns, step.seg_pairs, step.rr_target)
+    phi = potential_pairs_loss(potentials, step.boundary_pairs, step.phi_target)
+    rank = rank_loss(demo_returns, step.successful, step.failed, config.rank_margin)
+    total = config.w_r * r + config.w_rr * rr + config.w_phi * phi + config.w_rank * rank
+    return ShapingLosses(r, rr, phi, rank, total, demo_returns.detach())
+
+
+__all__ = [
+    "DiscriminatorLoss",
+    "ShapingLosses",
+    "discriminator_loss",
+    "potential_pairs_loss",
+    "rank_loss",
+    "reward_loss",
+    "reward_pairs_loss",
+    "shaping_losses",
+    "soft_bce_with_logits",
+]

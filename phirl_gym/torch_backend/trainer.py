@@ -1,0 +1,430 @@
+"""``TorchTrainer``: the ``"torch"`` backend of :class:`phirl_gym.Trainer`.
+
+The math (normaliser, discriminator and shaping losses, Adam) runs in torch on ``config.device``;
+everything else is kept in a Rust core trainer, ``core``, so that it exists once: config validation, the
+initial weights (a torch trainer starts from the Rust core's initialisation for the same seed), the
+annotated demos and their validation, the RNG that draws minibatches and demos (so both backends draw the
+same ones), and the file format (saving writes the torch state into ``core`` and lets it save; loading is
+the core's load read back into torch). Only the net, its normaliser and the Adam states live in torch;
+``core``'s copies of them are refreshed when a snapshot, a file or a state dict is asked for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from phirl_gym import _core
+from phirl_gym.config import TrainerConfig
+from phirl_gym.errors import ConfigError, InvalidValueError
+from phirl_gym.torch_backend import inputs
+from phirl_gym.torch_backend.demos import DemoBank
+from phirl_gym.torch_backend.inputs import TransitionTensors
+from phirl_gym.torch_backend.losses import ShapingLosses, discriminator_loss, shaping_losses
+from phirl_gym.torch_backend.net import TorchRewardNet
+from phirl_gym.trainer import Trainer
+
+_F32 = npt.NDArray[np.float32]
+_SHAPING_METRICS = ("loss_r", "loss_rr", "loss_phi", "loss_rank", "loss_shape")
+_OPTIMIZERS = ("disc_adam", "shape_adam")
+
+
+def torch_device(name: str) -> torch.device:
+    """The torch device called ``name``, checked to be usable here.
+
+    Raises:
+        ConfigError: ``name`` is not a device torch knows, or it is not available on this machine.
+    """
+    try:
+        device = torch.device(name)
+        torch.empty(1, device=device)
+    except (RuntimeError, AssertionError, ValueError, TypeError) as err:
+        raise ConfigError(f"TrainerConfig.device {name!r} cannot be used by torch here: {err}") from err
+    return device
+
+
+class TorchTrainer:
+    """The PHIRL reward trainer in torch, with the API of :class:`phirl_gym.Trainer` (``_core.pyi``).
+
+    Args:
+        obs_dim: Width of one observation.
+        config: Hyper-parameters; ``config.device`` is where the math runs (defaults when None).
+        obs_keys: Names of the observation keys, stored in saved files.
+        dtype: Dtype of the parameters and the math: float32 (the product, saved files are float32);
+            float64 only to measure float32 rounding against.
+
+    Raises:
+        ConfigError: An invalid config or an unusable device.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        config: TrainerConfig | None = None,
+        obs_keys: Sequence[str] | None = None,
+        *,
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        config = dataclasses.replace(TrainerConfig() if config is None else config, backend="torch")
+        device = torch_device(config.device)
+        self._setup(_core.Trainer(obs_dim, config, obs_keys), config, device, dtype)
+
+    @classmethod
+    def from_core(
+        cls, core: _core.Trainer, device: str | None = None, dtype: torch.dtype = torch.float32
+    ) -> TorchTrainer:
+        """A torch trainer continuing a core trainer (weights, moments, normaliser, RNG and rounds).
+
+        Args:
+            core: The trainer to continue, holding no annotated demos (as :meth:`_core.Trainer.load`
+                returns it); the torch trainer takes it over (do not use it afterwards).
+            device: Where to compute (default: the ``device`` of ``core.config``).
+            dtype: See the class docstring.
+
+        Returns:
+            The torch trainer.
+
+        Raises:
+            InvalidValueError: ``core`` holds annotated demos (they cannot be read back out of it).
+        """
+        if core.n_annotated:
+            raise InvalidValueError("from_core needs a trainer without annotated demos (add them afterwards)")
+        config = dataclasses.replace(core.config, backend="torch")
+        if device is not None:
+            config = dataclasses.replace(config, device=device)
+        trainer = cls.__new__(cls)
+        trainer._setup(core, config, torch_device(config.device), dtype)
+        return trainer
+
+    @staticmethod
+    def load(
+        path: str | os.PathLike[str], device: str | None = None, dtype: torch.dtype = torch.float32
+    ) -> TorchTrainer:
+        """Restore a trainer file written by either backend into torch.
+
+        Args:
+            path: A file written by ``save``.
+            device: Where to compute (default: the ``device`` stored in the file's config).
+            dtype: See the class docstring.
+
+        Returns:
+            The trainer, exactly as saved; annotated demos are not stored in files (add them again).
+
+        Raises:
+            ModelFileError: The file is missing, corrupt, or not a trainer file.
+        """
+        return TorchTrainer.from_core(_core.Trainer.load(path), device, dtype)
+
+    def _setup(
+        self, core: _core.Trainer, config: TrainerConfig, device: torch.device, dtype: torch.dtype
+    ) -> None:
+        self.core = core
+        self._config = config
+        self.device = device
+        self.net = TorchRewardNet(core.obs_dim, config.hidden, config.gamma, dtype, device)
+        params = list(self.net.parameters())
+        self._adam = {
+            "disc_adam": self._new_adam(params, config.disc_lr),
+            "shape_adam": self._new_adam(params, config.shape_lr),
+        }
+        self._load_core_state()
+        self._n_rounds = core.n_rounds
+        self._demos = DemoBank(core.obs_dim, config.progress_scale, config.success_threshold, device, dtype)
+
+    def _new_adam(self, params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+        c = self._config
+        return torch.optim.Adam(
+            params, lr=lr, betas=c.adam_betas, eps=c.adam_eps, weight_decay=c.weight_decay
+        )
+
+    # ------------------------------------------------------------------------------------- properties
+
+    @property
+    def obs_dim(self) -> int:
+        """Width of one observation."""
+        return self.net.obs_dim
+
+    @property
+    def config(self) -> TrainerConfig:
+        """A copy of the config (``backend="torch"``)."""
+        return dataclasses.replace(self._config)
+
+    @property
+    def n_annotated(self) -> int:
+        """Number of annotated demos held (the dataset's and the online ones)."""
+        return self.core.n_annotated
+
+    @property
+    def n_rounds(self) -> int:
+        """Rounds run so far."""
+        return self._n_rounds
+
+    @property
+    def adam_steps(self) -> tuple[int, int]:
+        """Steps taken by the discriminator and the shaping optimiser."""
+        return self._adam_step("disc_adam"), self._adam_step("shape_adam")
+
+    # ------------------------------------------------------------------------------------------ demos
+
+    def add_annotated_demos(self, demos: Sequence[_core.AnnotatedDemo], online: bool = False) -> None:
+        """Hand annotated demos to the trainer (see ``_core.pyi``; packed into torch once, here).
+
+        Raises:
+            ShapeError: A demo's state width is not ``obs_dim`` (then no demo is added).
+        """
+        demos = list(demos)
+        self.core.add_annotated_demos(demos, online)
+        self._demos.add(demos, online)
+
+    # ---------------------------------------------------------------------------------- discriminator
+
+    def _batches(
+        self, expert: _core.Transitions, policy: _core.Transitions
+    ) -> tuple[TransitionTensors, TransitionTensors]:
+        return (
+            TransitionTensors.from_core(expert, "expert", self.obs_dim, self.device),
+            TransitionTensors.from_core(policy, "policy", self.obs_dim, self.device),
+        )
+
+    def discriminator_gradients(
+        self, expert: _core.Transitions, policy: _core.Transitions
+    ) -> tuple[dict[str, float], dict[str, _F32]]:
+        """Discriminator metrics and the gradient of every parameter by name; nothing changes."""
+        out, metrics = self._discriminator(*self._batches(expert, policy))
+        return _floats(metrics), self._gradients(out)
+
+    def discriminator_step(self, expert: _core.Transitions, policy: _core.Transitions) -> dict[str, float]:
+        """Normaliser update with all four observation sets, then one Adam step on exactly this batch."""
+        return _floats(self._discriminator_step(*self._batches(expert, policy)))
+
+    def _discriminator_step(
+        self, expert: TransitionTensors, policy: TransitionTensors
+    ) -> dict[str, torch.Tensor]:
+        if self._config.normalize_obs:
+            self.net.update_normalizer(torch.cat([expert.obs, expert.next_obs, policy.obs, policy.next_obs]))
+        loss, metrics = self._discriminator(expert, policy)
+        self._step("disc_adam", loss)
+        return metrics
+
+    def _discriminator(
+        self, expert: TransitionTensors, policy: TransitionTensors
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        out = discriminator_loss(self.net, expert, policy, self._config.label_smoothing)
+        metrics = {
+            "disc_loss": out.loss.detach().double(),
+            "disc_acc_expert": out.correct_expert.double() / len(expert),
+            "disc_acc_policy": out.correct_policy.double() / len(policy),
+        }
+        return out.loss, metrics
+
+    # ---------------------------------------------------------------------------------------- shaping
+
+    def shaping_gradients(self, demo_indices: Sequence[int]) -> tuple[dict[str, float], dict[str, _F32]]:
+        """Shaping metrics and the gradient of the weighted shaping loss; nothing changes."""
+        losses = self._shaping(inputs.demo_indices(demo_indices))
+        return _shaping_metrics(losses), self._gradients(losses.total)
+
+    def shaping_step(self, demo_indices: Sequence[int] | None = None) -> dict[str, float]:
+        """One Adam step of the weighted shaping loss (default: ``demos_per_step`` sampled demos).
+
+        Raises:
+            InvalidValueError: No annotated demos, an index out of range, or a non-finite loss.
+        """
+        if demo_indices is None:
+            indices = self.core.sample_demo_indices()  # empty without demos: `_shaping` names the error
+        else:
+            indices = inputs.demo_indices(demo_indices)
+        losses = self._shaping(indices)
+        self._step("shape_adam", losses.total)
+        return _shaping_metrics(losses)
+
+    def _shaping(self, indices: list[int]) -> ShapingLosses:
+        """The shaping losses over the demos at ``indices``, checked as the core checks them."""
+        n = self.n_annotated
+        if n == 0:
+            raise InvalidValueError("no annotated demos: call add_annotated_demos first")
+        outside = [i for i in indices if i >= n]
+        if outside:
+            raise InvalidValueError(
+                f"demo index {outside[0]} out of range (the trainer holds {n} annotated demos)"
+            )
+        if not indices:
+            raise InvalidValueError("shaping needs at least one annotated demo")
+        losses = shaping_losses(self.net, self._demos.select(indices), self._config)
+        total = float(losses.total.detach())
+        if not np.isfinite(total):
+            raise InvalidValueError(f"shaping loss contains a non-finite value ({total}) at flat index 0")
+        return losses
+
+    # ------------------------------------------------------------------------------------------ round
+
+    def train_round(self, expert: _core.Transitions, policy: _core.Transitions) -> dict[str, float]:
+        """``n_disc`` discriminator steps on minibatches, then ``n_shape`` shaping steps; mean metrics.
+
+        Minibatches and demos are drawn by the core's RNG exactly as the Rust backend draws them.
+
+        Raises:
+            ShapeError: A batch's width is not ``obs_dim``.
+            InvalidValueError: Shaping is on (a non-zero weight and ``n_shape > 0``) but no demos were added.
+        """
+        config = self._config
+        e, p = self._batches(expert, policy)
+        shaping = config.shaping_enabled and config.n_shape > 0
+        if shaping and self.n_annotated == 0:
+            raise InvalidValueError("shaping weights are non-zero but no annotated demos were added")
+        totals: dict[str, torch.Tensor | float] = {}
+        for _ in range(config.n_disc):
+            e_rows = self.core.sample_minibatch_indices(len(e))
+            p_rows = self.core.sample_minibatch_indices(len(p))
+            _accumulate(totals, self._discriminator_step(e.select(e_rows), p.select(p_rows)), config.n_disc)
+        n_shape = config.n_shape if shaping else 0
+        for _ in range(n_shape):
+            _accumulate(totals, self.shaping_step(), n_shape)
+        totals["n_disc_steps"] = float(config.n_disc)
+        totals["n_shape_steps"] = float(n_shape)
+        self._n_rounds += 1
+        return _floats(totals)
+
+    # --------------------------------------------------------------------------------------- the net
+
+    @torch.no_grad()
+    def reward(self, obs: npt.ArrayLike) -> _F32:
+        """``g`` of the current net: ``(N, obs_dim)`` -> ``(N,)`` float32."""
+        x = self._tensor(inputs.observations(obs, "obs", self.obs_dim))
+        return _numpy(self.net.g(self.net.normalize(x)))
+
+    @torch.no_grad()
+    def potential(self, obs: npt.ArrayLike) -> _F32:
+        """``h`` of the current net."""
+        x = self._tensor(inputs.observations(obs, "obs", self.obs_dim))
+        return _numpy(self.net.h(self.net.normalize(x)))
+
+    @torch.no_grad()
+    def shaped(self, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike) -> _F32:
+        """``f`` of the current net; ``terminated`` ``(N,)`` bool or 0/1."""
+        # The core converts all three arrays before checking any of them.
+        x, x_next = inputs.float_array(obs, "obs", 2), inputs.float_array(next_obs, "next_obs", 2)
+        done = inputs.float_array(terminated, "terminated", 1)
+        x, x_next = (
+            inputs.observations(x, "obs", self.obs_dim),
+            inputs.observations(x_next, "next_obs", self.obs_dim),
+        )
+        inputs.check_same_len(len(x), [("next_obs", len(x_next)), ("terminated", len(done))])
+        inputs.check_finite(done, "terminated")
+        return _numpy(self.net.shaped(self._tensor(x), self._tensor(x_next), self._tensor(done)))
+
+    def reward_net(self) -> _core.RewardNet:
+        """A frozen snapshot of the current net as a Rust :class:`~phirl_gym.RewardNet`."""
+        self._store_in_core()
+        return self.core.reward_net()
+
+    # ----------------------------------------------------------------------------------- state, files
+
+    def state_dict(self) -> dict[str, npt.NDArray[np.floating]]:
+        """Net tensors, normaliser (``obs_count`` float64) and Adam moments, named as the core names them."""
+        state = self.net.arrays()
+        for prefix in _OPTIMIZERS:
+            optimizer = self._adam[prefix]
+            for kind, key in (("m", "exp_avg"), ("v", "exp_avg_sq")):
+                for name, param in self.net.named_parameters():
+                    moment = optimizer.state.get(param, {}).get(key)
+                    moment = torch.zeros_like(param) if moment is None else moment
+                    state[f"{prefix}.{kind}.{name}"] = moment.detach().to("cpu", torch.float32).numpy().copy()
+        return state
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the whole trainer state atomically, in the core's format (the core writes it)."""
+        self._store_in_core()
+        self.core.save(path)
+
+    def _store_in_core(self) -> None:
+        """Copy the torch state into ``core``, whose snapshot and files are then up to date."""
+        self.core.load_state_dict(self.state_dict(), self.adam_steps, self._n_rounds)
+
+    def _load_core_state(self) -> None:
+        """Copy ``core``'s net, normaliser and Adam states into torch."""
+        state = self.core.state_dict()
+        self.net.load_arrays(state)
+        for prefix, steps in zip(_OPTIMIZERS, self.core.adam_steps, strict=True):
+            optimizer = self._adam[prefix]
+            saved = optimizer.state_dict()
+            saved["state"] = {
+                i: {
+                    "step": torch.tensor(float(steps)),
+                    "exp_avg": torch.from_numpy(state[f"{prefix}.m.{name}"]),
+                    "exp_avg_sq": torch.from_numpy(state[f"{prefix}.v.{name}"]),
+                }
+                for i, (name, _) in enumerate(self.net.named_parameters())
+                if steps > 0
+            }
+            optimizer.load_state_dict(saved)
+
+    # ---------------------------------------------------------------------------------------- helpers
+
+    def _adam_step(self, prefix: str) -> int:
+        steps = [int(s["step"]) for s in self._adam[prefix].state.values() if "step" in s]
+        return max(steps, default=0)
+
+    def _step(self, prefix: str, loss: torch.Tensor) -> None:
+        """One Adam step of optimiser ``prefix`` on ``loss``.
+
+        A parameter outside the loss's graph still steps with a zero gradient (moment decay and weight
+        decay), as in the core; torch would skip a parameter whose ``.grad`` is None.
+        """
+        params = list(self.net.parameters())
+        grads = torch.autograd.grad(loss, params, allow_unused=True)
+        for param, grad in zip(params, grads, strict=True):
+            param.grad = torch.zeros_like(param) if grad is None else grad
+        self._adam[prefix].step()
+        for param in params:
+            param.grad = None
+
+    def _gradients(self, loss: torch.Tensor) -> dict[str, _F32]:
+        names, params = zip(*self.net.named_parameters(), strict=True)
+        grads = torch.autograd.grad(loss, params, allow_unused=True)
+        return {
+            name: _numpy(torch.zeros_like(p) if g is None else g)
+            for name, p, g in zip(names, params, grads, strict=True)
+        }
+
+    def _tensor(self, array: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(array).to(self.device)
+
+    def __repr__(self) -> str:
+        return (
+            f"TorchTrainer(obs_dim={self.obs_dim}, rounds={self._n_rounds}, "
+            f"annotated_demos={self.n_annotated}, device={self.device})"
+        )
+
+
+def _numpy(tensor: torch.Tensor) -> _F32:
+    return tensor.detach().to("cpu", torch.float32).numpy()
+
+
+def _shaping_metrics(losses: ShapingLosses) -> dict[str, float]:
+    values = (losses.r, losses.rr, losses.phi, losses.rank, losses.total)
+    return _floats(dict(zip(_SHAPING_METRICS, values, strict=True)))
+
+
+def _floats(metrics: dict[str, torch.Tensor | float]) -> dict[str, float]:
+    """Python floats in the core's order (sorted by name)."""
+    return {
+        name: float(value.detach()) if isinstance(value, torch.Tensor) else float(value)
+        for name, value in sorted(metrics.items())
+    }
+
+
+def _accumulate(totals: dict[str, torch.Tensor | float], metrics: dict, n_steps: int) -> None:
+    """Add each metric's share of a mean over ``n_steps`` steps (the core adds ``value / n`` likewise)."""
+    for name, value in metrics.items():
+        totals[name] = totals.get(name, 0.0) + (1.0 / n_steps) * value
+
+
+Trainer.register(TorchTrainer)
+
+__all__ = ["TorchTrainer", "torch_device"]
