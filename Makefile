@@ -45,8 +45,9 @@ test: build rust-test lint
 test-quick: build
 	$(PY) -m pytest -q -m "not slow"
 
+# The built-in sweep: PHIRL and AIRL on PointLift PH- and MH-like data, final policies, one report.
 demo: build
-	$(VENV)/bin/phirl demo
+	$(VENV)/bin/phirl sweep --out runs/demo
 
 bench: build
 	$(PY) benches/bench_core.py

@@ -31,6 +31,7 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from phirl_gym._core import Transitions
 from phirl_gym.expert import ExpertData
 from phirl_gym.replay import PHIRLReplayBuffer
+from phirl_gym.settings import LOG_PI_MODES
 from phirl_gym.trainer import Trainer
 from phirl_gym.wrappers import PHIRLVecReward, StepRecord
 
@@ -64,21 +65,28 @@ class PHIRLCallback(BaseCallback):
     Args:
         trainer: The PHIRL trainer (annotated demos already added for PHIRL; shaping weights 0 for AIRL).
         expert: Demonstration transitions for the discriminator.
+        log_pi: The discriminator's ``log π`` term: ``policy`` (AIRL's logit ``f − log π``), ``alpha``
+            (``log π`` times SAC's entropy coefficient) or ``none`` (logit ``f``: state-only).
         seed: Seed of the callback's demonstration and policy subsampling.
         verbose: SB3 verbosity.
     """
 
     algorithm: type[BaseAlgorithm] = BaseAlgorithm
 
-    def __init__(self, trainer: Trainer, expert: ExpertData, seed: int = 0, verbose: int = 0) -> None:
+    def __init__(
+        self, trainer: Trainer, expert: ExpertData, log_pi: str = "policy", seed: int = 0, verbose: int = 0
+    ) -> None:
         super().__init__(verbose)
         if len(expert) == 0:
             raise ValueError("PHIRLCallback needs at least one demonstration transition")
-        self.trainer, self.expert = trainer, expert
+        if log_pi not in LOG_PI_MODES:
+            raise ValueError(f"log_pi must be one of {LOG_PI_MODES}, got {log_pi!r}")
+        self.trainer, self.expert, self.log_pi = trainer, expert, log_pi
         self.rng = np.random.default_rng(seed)
         self.history: list[dict[str, float]] = []
         self.successes: collections.deque[float] = collections.deque(maxlen=100)
         self._episode_success: np.ndarray | None = None
+        self._diagnostics: dict[str, float] = {}
 
     @staticmethod
     def for_model(model: BaseAlgorithm, trainer: Trainer, expert: ExpertData, **kwargs: Any) -> PHIRLCallback:
@@ -103,12 +111,30 @@ class PHIRLCallback(BaseCallback):
             env = getattr(env, "venv", None)
         raise TypeError("the model's env must be wrapped in PHIRLVecReward")
 
+    def _log_pi_scale(self) -> float:
+        """The factor of ``log π`` in the discriminator's logit."""
+        if self.log_pi == "none":
+            return 0.0
+        if self.log_pi == "alpha" and isinstance(self.model, SAC):
+            if self.model.log_ent_coef is not None:  # learned entropy coefficient
+                return float(torch.exp(self.model.log_ent_coef.detach()))
+            return float(self.model.ent_coef_tensor)
+        return 1.0
+
+    def _transitions(
+        self, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray, log_pi: np.ndarray, kind: str
+    ) -> Transitions:
+        """The discriminator's input; records ``log π`` and ``g`` of these samples for the round's metrics."""
+        self._diagnostics[f"log_pi_{kind}_median"] = float(np.median(log_pi))
+        self._diagnostics[f"g_{kind}_mean"] = float(np.mean(self.trainer.reward(obs)))
+        return Transitions(obs, next_obs, terminated, (self._log_pi_scale() * log_pi).astype(np.float32))
+
     def _expert_batch(self, n: int) -> Transitions:
         n = min(n, len(self.expert))
         idx = self.rng.choice(len(self.expert), size=n, replace=False)
         obs, actions = self.expert.obs[idx], self.expert.actions[idx]
         log_pi = policy_log_prob(self.model, obs, actions)
-        return Transitions(obs, self.expert.next_obs[idx], self.expert.terminated[idx], log_pi)
+        return self._transitions(obs, self.expert.next_obs[idx], self.expert.terminated[idx], log_pi, "demo")
 
     def _round_size(self) -> int:
         config = self.trainer.config
@@ -131,6 +157,7 @@ class PHIRLCallback(BaseCallback):
         }
 
     def _log(self, metrics: dict[str, float]) -> None:
+        metrics.update(self._diagnostics)
         if self.successes:
             metrics["success_rate"] = float(np.mean(self.successes))
         metrics["timesteps"] = float(self.num_timesteps)
@@ -178,10 +205,11 @@ class PPOPHIRLCallback(PHIRLCallback):
         trainer: Trainer,
         expert: ExpertData,
         normalize_reward: bool = True,
+        log_pi: str = "policy",
         seed: int = 0,
         verbose: int = 0,
     ) -> None:
-        super().__init__(trainer, expert, seed, verbose)
+        super().__init__(trainer, expert, log_pi, seed, verbose)
         self.normalize_reward = normalize_reward
         self.reward_stats = RunningMeanStd(shape=())
 
@@ -195,7 +223,7 @@ class PPOPHIRLCallback(PHIRLCallback):
         next_obs = np.stack([r.next_obs for r in records]).reshape(obs.shape)
         terminated = np.stack([r.terminated for r in records]).reshape(-1)
         old = np.stack([r.learned_reward for r in records])
-        policy = Transitions(obs, next_obs, terminated, buffer.log_probs.reshape(-1))
+        policy = self._transitions(obs, next_obs, terminated, buffer.log_probs.reshape(-1), "policy")
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
         new = self.trainer.shaped(obs, next_obs, terminated).reshape(old.shape)
         if self.normalize_reward:
@@ -240,10 +268,11 @@ class SACPHIRLCallback(PHIRLCallback):
         expert: ExpertData,
         update_every: int,
         policy_window: int,
+        log_pi: str = "policy",
         seed: int = 0,
         verbose: int = 0,
     ) -> None:
-        super().__init__(trainer, expert, seed, verbose)
+        super().__init__(trainer, expert, log_pi, seed, verbose)
         self.update_every, self.policy_window = update_every, policy_window
         self._last_round_step = 0
 
@@ -253,6 +282,7 @@ class SACPHIRLCallback(PHIRLCallback):
         if not isinstance(buffer, PHIRLReplayBuffer):
             raise TypeError("SAC with PHIRL needs replay_buffer_class=PHIRLReplayBuffer")
         buffer.reward_source, buffer.reward_kind = self.trainer, self.venv.reward_kind
+        buffer.keep_terminal_potential = self.venv.keep_terminal_potential
 
     def _on_step(self) -> bool:
         due = self.num_timesteps - self._last_round_step >= self.update_every
@@ -267,7 +297,8 @@ class SACPHIRLCallback(PHIRLCallback):
         n = min(len(obs), self._round_size())
         pick = self.rng.choice(len(obs), size=n, replace=False)
         obs, next_obs, actions, terminated = obs[pick], next_obs[pick], actions[pick], terminated[pick]
-        policy = Transitions(obs, next_obs, terminated, policy_log_prob(self.model, obs, actions))
+        log_pi = policy_log_prob(self.model, obs, actions)
+        policy = self._transitions(obs, next_obs, terminated, log_pi, "policy")
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
         stats = self._bookkeeping(self.venv.pop_records())
         self._last_round_step = self.num_timesteps

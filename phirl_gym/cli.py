@@ -2,7 +2,7 @@
 
 Subcommands:
 
-* ``phirl collect --env lift|pointlift --preset ph|mh --out FILE [--n-demos N] [--seed S] [--workers W]``:
+* ``phirl collect --env lift|pointlift --preset ph|mh|lq --out FILE [--n-demos N] [--seed S] [--workers W]``:
   scripted operators record a robomimic-format dataset (:func:`phirl_gym.data.collect.collect`).
 * ``phirl annotate --dataset FILE --out FILE.json [--fraction 0.1] [--segments 10] [--annotators 3]
   [--seed S]``: simulated annotators label a fraction of the demos with progress
@@ -15,7 +15,10 @@ Subcommands:
   :class:`~phirl_gym.settings.RunConfig` (each scalar field is a ``--kebab-case`` flag, help from its
   docstring); ``--config`` (a JSON file, or an inline object starting with ``{``) sets any field, and a
   flag wins over it only when given.
-* ``phirl demo``: the whole pipeline on a built-in default (:mod:`phirl_gym.demo`).
+* ``phirl sweep [GRID]``: a grid of runs on Ray, aggregated into a report (:mod:`phirl_gym.sweep`); without a
+  grid, the built-in one (``make demo``).
+* ``phirl alignment RUN --dataset D --annotations A``: a learned reward's agreement with progress
+  (:mod:`phirl_gym.alignment`).
 
 Bad input (a missing or corrupt file, a field out of range, a bad option) ends with one line on stderr
 that names the file and the field, and exit code 2; never a traceback.
@@ -54,13 +57,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _demo(args: argparse.Namespace) -> int:
-    from phirl_gym.demo import DemoSettings, run_demo
-
-    run_demo(DemoSettings(out=args.out, timesteps=args.timesteps, episodes=args.episodes, seed=args.seed))
-    return 0
 
 
 def _field_docs(cls: type) -> dict[str, str]:
@@ -258,6 +254,40 @@ def _annotate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from phirl_gym.sweep import run_sweep, write_report
+    from phirl_gym.sweep.options import grid_from_options
+
+    grid = grid_from_options(
+        args.grid,
+        args.datasets,
+        args.methods,
+        args.seeds,
+        args.timesteps,
+        args.episodes,
+        args.config,
+        args.heldout,
+    )
+    if not args.report_only:
+        _check(args.workers is None or args.workers >= 1, "--workers", f"must be >= 1, got {args.workers}")
+        run_sweep(grid, args.out, address=args.address, workers=args.workers)
+    report = write_report(grid, args.out)
+    print((Path(args.out) / "report.md").read_text())
+    print(f"wrote {args.out}/report.md, report.json and {len(report['plots'])} plot(s)")
+    return 0
+
+
+def _alignment(args: argparse.Namespace) -> int:
+    from phirl_gym.alignment import run_alignment
+
+    out = args.out or str(Path(args.run) / "alignment.json")
+    result = run_alignment(args.run, args.dataset, args.annotations, out)
+    shown = {k: result[k] for k in ("demos", "segment_rho", "potential_rho", "success_over_failure")}
+    print(" ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items()))
+    print(f"wrote {out}")
+    return 0
+
+
 def _inspect(args: argparse.Namespace) -> int:
     from phirl_gym.data.inspect import describe
 
@@ -269,13 +299,6 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every ``phirl`` subcommand."""
     parser = _Parser(prog="phirl", description="PHIRL: progress-shaped adversarial IRL.")
     sub = parser.add_subparsers(dest="command", required=True)
-
-    demo = sub.add_parser("demo", help="the whole pipeline on a built-in default (PHIRL vs AIRL, ~10 min)")
-    demo.add_argument("--out", default="runs/demo", help="output folder")
-    demo.add_argument("--timesteps", type=int, default=30_000, help="env steps per training run")
-    demo.add_argument("--episodes", type=int, default=50, help="evaluation episodes")
-    demo.add_argument("--seed", type=int, default=0)
-    demo.set_defaults(handler=_demo)
 
     train = sub.add_parser("train", help="learn a PHIRL (or AIRL) reward and a policy")
     train.add_argument("--out", required=True, metavar="runs/NAME", help="run directory")
@@ -301,13 +324,15 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("run_b", metavar="RUN_B")
     compare.set_defaults(handler=_compare)
 
+    from phirl_gym.data.collect import PRESETS
+
     collect = sub.add_parser("collect", help="record demonstrations with scripted operators (robomimic HDF5)")
     collect.add_argument("--env", required=True, choices=["lift", "pointlift"])
     collect.add_argument(
         "--preset",
         required=True,
-        choices=["ph", "mh"],
-        help="ph: 200 proficient demos; mh: 300 from 6 operators",
+        choices=list(PRESETS),
+        help="ph: 200 proficient demos; mh: 300 from 6 operators; lq: 200 from the 4 weaker ones",
     )
     collect.add_argument(
         "--out", required=True, metavar="FILE", help="destination .hdf5 (written atomically)"
@@ -329,6 +354,34 @@ def build_parser() -> argparse.ArgumentParser:
     annotate.add_argument("--seed", type=int, default=0)
     annotate.add_argument("--no-progress", action="store_true", help="no progress bar")
     annotate.set_defaults(handler=_annotate)
+
+    sweep = sub.add_parser("sweep", help="a grid of runs on Ray (datasets x methods x seeds), one report")
+    sweep.add_argument(
+        "grid", nargs="?", metavar="GRID", help="grid file (.toml or .json); default: built in"
+    )
+    sweep.add_argument("--out", default="runs/sweep", help="sweep folder (finished cells there are reused)")
+    sweep.add_argument("--datasets", metavar="P:N,...", help="presets and demos, e.g. ph:25,mh:60")
+    sweep.add_argument(
+        "--heldout", type=int, default=30, metavar="N", help="held-out demos (with --datasets)"
+    )
+    sweep.add_argument("--methods", metavar="M,...", help="e.g. phirl,airl")
+    sweep.add_argument("--seeds", metavar="S", help="e.g. 0,1,2 or 0-4")
+    sweep.add_argument("--timesteps", type=int, metavar="N", help="env steps per run")
+    sweep.add_argument("--episodes", type=int, metavar="N", help="final-policy evaluation episodes")
+    sweep.add_argument("--config", metavar="JSON", help="RunConfig fields for every cell")
+    sweep.add_argument("--address", help="an existing Ray cluster (default: a local one)")
+    sweep.add_argument("--workers", type=int, metavar="N", help="parallel runs (default: the cores)")
+    sweep.add_argument("--report-only", action="store_true", help="only aggregate the finished cells")
+    sweep.set_defaults(handler=_sweep)
+
+    alignment = sub.add_parser("alignment", help="agreement of a run's learned reward with progress labels")
+    alignment.add_argument("run", metavar="RUN", help="run directory of `phirl train`")
+    alignment.add_argument(
+        "--dataset", required=True, metavar="FILE", help="robomimic .hdf5 (held-out demos)"
+    )
+    alignment.add_argument("--annotations", required=True, metavar="FILE", help="their progress annotations")
+    alignment.add_argument("--out", metavar="FILE.json", help="default: RUN/alignment.json")
+    alignment.set_defaults(handler=_alignment)
 
     inspect = sub.add_parser("inspect", help="summarise a dataset or an annotation file/folder")
     inspect.add_argument("file", metavar="FILE", help=".hdf5 dataset, annotation .json or annotation folder")

@@ -89,6 +89,14 @@ class TrainerConfig:
     """A demo whose final progress is at least this counts as successful in eq. 8."""
     rank_margin: float = 0.0
     """Margin of the eq. 8 hinge."""
+    phi_pairs: str = "demo"
+    """Boundary pairs eq. 7 compares: ``demo`` (pairs within one demo, the paper's reading: each demo's
+    offset of h stays free) or ``all`` (every pair of the step's boundaries, across demos: one global
+    order of h by progress)."""
+    shape_target: str = "g"
+    """What the segment returns of eq. 5, 6 and 8 sum: ``g`` (the reward term alone, the paper's reading of
+    the equations) or ``f`` (AIRL's per-step reward ``g + γh' − h`` without ``log π``, as Algorithm 1 line
+    8 aligns the discriminator's reward with progress)."""
     backend: str = field(default="rust", metadata=PYTHON_ONLY)
     """Which implementation runs the trainer: ``"rust"`` (the core) or ``"torch"``."""
     device: str = field(default="cpu", metadata=PYTHON_ONLY)

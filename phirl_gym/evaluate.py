@@ -187,48 +187,6 @@ def _read_metrics(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in keys}
 
 
-def plot_learning_curves(runs: dict[str, str | os.PathLike[str]], out: str | os.PathLike[str]) -> Path:
-    """Success rate and mean env reward against env steps for several runs, one PNG.
-
-    Args:
-        runs: Label -> run directory (each with ``metrics.csv``).
-        out: PNG path (written atomically).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    for label, run in runs.items():
-        m = _read_metrics(Path(run) / "metrics.csv")
-        if "timesteps" not in m:
-            continue
-        lines: dict[str, Any] = {}
-        for ax, key in zip(axes, ("success_rate", "env_reward_mean"), strict=True):
-            if key in m:
-                (lines[key],) = ax.plot(m["timesteps"], m[key], label=label)
-        selection = Path(run) / "selection.csv"
-        if selection.exists() and "success_rate" in lines:
-            evals = _read_metrics(selection)
-            color = lines["success_rate"].get_color()
-            axes[0].plot(evals["timesteps"], evals["success_rate"], "o", ms=3, color=color)
-    for ax, title in zip(
-        axes,
-        ("success rate: training (line), selection evaluations (dots)", "mean env reward per step"),
-        strict=True,
-    ):
-        ax.set_title(title)
-        ax.set_xlabel("env steps")
-        ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.tight_layout()
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return Path(out)
-
-
 def plot_reward_along_demos(
     reward_nets: dict[str, Any],
     dataset: Any,

@@ -35,15 +35,42 @@ class ExpertData:
         return len(self.obs)
 
     @classmethod
-    def from_dataset(cls, dataset: Any, obs_keys: list[str] | None = None) -> ExpertData:
+    def from_dataset(
+        cls,
+        dataset: Any,
+        obs_keys: list[str] | None = None,
+        terminal_at_success: bool = False,
+        hold_until: int = 0,
+    ) -> ExpertData:
         """Every transition of a :class:`~phirl_gym.data.RobomimicDataset`.
 
-        ``terminated`` is 0: the tasks here end only by time limit.
+        ``terminated`` is 0 (the tasks end only by time limit), except with ``terminal_at_success`` for
+        the last transition of each successful demo (the training episodes then end at success too). A
+        demo is successful unless its ``success`` attribute says otherwise (robomimic's human demos end
+        at the task's success and carry no such attribute).
+
+        ``hold_until`` > 0 extends each successful demo shorter than that with its final state held (the
+        transition ``(s_T, a_last, s_T)`` repeated up to that many steps): an absorbing self-loop, so a
+        discriminator has seen what staying at success looks like (demos stop at their first success,
+        training episodes do not).
         """
         obs = np.concatenate([dataset.flat_obs(d, obs_keys) for d in dataset.demos])
         next_obs = np.concatenate([dataset.flat_next_obs(d, obs_keys) for d in dataset.demos])
         actions = np.concatenate([d.actions for d in dataset.demos])
-        return cls(obs, actions, next_obs, np.zeros(len(obs), np.float32))
+        terminated = np.zeros(len(obs), np.float32)
+        ends = np.cumsum([len(d.actions) for d in dataset.demos]) - 1
+        successful = np.array([bool(d.attrs.get("success", True)) for d in dataset.demos])
+        if terminal_at_success:
+            terminated[ends[successful]] = 1.0
+        lengths = np.array([len(d.actions) for d in dataset.demos])
+        holds = np.where(successful, np.maximum(hold_until - lengths, 0), 0)
+        if any(holds):
+            rows = np.repeat(ends, holds)
+            obs = np.concatenate([obs, next_obs[rows]])
+            actions = np.concatenate([actions, actions[rows]])
+            next_obs = np.concatenate([next_obs, next_obs[rows]])
+            terminated = np.concatenate([terminated, terminated[rows]])
+        return cls(obs, actions, next_obs, terminated)
 
 
 @dataclass
@@ -66,6 +93,8 @@ def load_demonstrations(
     dataset: str | os.PathLike[str],
     annotations: str | os.PathLike[str] | None = None,
     filter_key: str | None = None,
+    terminal_at_success: bool = False,
+    hold_until: int = 0,
 ) -> Demonstrations:
     """Read a robomimic dataset (and its progress annotations) with the obs keys of the env ``env_id``.
 
@@ -74,6 +103,8 @@ def load_demonstrations(
         dataset: robomimic HDF5 file.
         annotations: Progress annotations (project JSON or the authors' folder); None for none.
         filter_key: Use only the demos of this dataset mask.
+        terminal_at_success: Mark the last transition of each successful demo terminal.
+        hold_until: Extend successful demos with their final state held (see :meth:`ExpertData.from_dataset`).
 
     Raises:
         DatasetError: The dataset is unreadable or lacks a key.
@@ -86,7 +117,8 @@ def load_demonstrations(
     annotated = []
     if annotations is not None:
         annotated = to_annotated_demos(load_annotations(annotations), data, obs_keys)
-    return Demonstrations(ExpertData.from_dataset(data, obs_keys), annotated, obs_keys, data)
+    expert = ExpertData.from_dataset(data, obs_keys, terminal_at_success, hold_until)
+    return Demonstrations(expert, annotated, obs_keys, data)
 
 
 __all__ = ["Demonstrations", "ExpertData", "load_demonstrations"]

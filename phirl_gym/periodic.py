@@ -1,4 +1,4 @@
-"""The periodic callbacks of a training run: checkpoints, best-policy selection, PHIRL's online step.
+"""The periodic callbacks of a training run: checkpoints, the learning curve, PHIRL's online step.
 
 Each fires at the first rollout boundary after every ``every`` env steps, counted from the model's own
 step count (so a resumed run does not fire again at once). They read a resolved
@@ -7,7 +7,10 @@ step count (so a resumed run does not fire again at once). They read a resolved
 
 from __future__ import annotations
 
+import csv
 import io
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from phirl_gym._core import AnnotatedDemo
 from phirl_gym.checkpoints import Stateful, save_checkpoint
-from phirl_gym.data import write_atomic
+from phirl_gym.data import atomic_path, write_atomic
 from phirl_gym.data.annotate import DEFAULT_SEGMENTS, equal_boundaries
 from phirl_gym.data.annotators import annotate_demo, default_annotators
 from phirl_gym.envs import ENV_IDS
@@ -37,14 +40,15 @@ class _PeriodicCallback(BaseCallback):
     def __init__(self, every: int) -> None:
         super().__init__()
         self.every = every
-        self.next_at = every
+        """Env steps between calls; 0: never."""
+        self.next_at: int | None = every or None
 
     def _init_callback(self) -> None:
         # the model's count: a resumed run's callbacks see its steps only from their first on_step
-        self.next_at = (self.model.num_timesteps // self.every + 1) * self.every
+        self.next_at = (self.model.num_timesteps // self.every + 1) * self.every if self.every > 0 else None
 
     def _on_rollout_start(self) -> None:
-        if self.num_timesteps >= self.next_at:
+        if self.next_at is not None and self.num_timesteps >= self.next_at:
             self.next_at = (self.num_timesteps // self.every + 1) * self.every
             self._run()
 
@@ -68,36 +72,62 @@ class CheckpointCallback(_PeriodicCallback):
         save_checkpoint(self.run_dir, self.model, self.trainer, self.env, self.callbacks)
 
 
-class SelectBestCallback(_PeriodicCallback):
-    """Keeps the policy with the best success rate (then env reward) under periodic evaluation.
+class EvalCurveCallback(_PeriodicCallback):
+    """The learning curve: the current deterministic policy evaluated every ``eval_every`` env steps.
 
-    Evaluates every ``select_every`` env steps and once more at the end of training.
+    Each evaluation plays ``eval_episodes`` episodes of a separate env from a fixed seed (``seed + 10000``)
+    and is appended to ``eval_curve.csv`` at once, so a run can be watched from another terminal; the last
+    one is taken at the end of training. The best policy so far is kept as ``policy_best.zip``
+    (best-of-run, for reference: the run's result is its final ``policy.zip``). ``on_eval`` is called
+    after each evaluation (the loop rewrites ``metrics.csv`` there).
     """
 
-    def __init__(self, config: RunConfig, run_dir: Path) -> None:
-        super().__init__(config.select_every)
-        self.config, self.run_dir = config, run_dir
-        self.history: list[dict[str, float]] = []  # every evaluation, written to selection.csv
-        self.episodes = config.select_episodes
+    FILE = "eval_curve.csv"
+    COLUMNS = ("timesteps", "success_rate", "env_reward_mean", "seconds")
+    """``seconds``: wall time since training started (across resumes)."""
+
+    def __init__(self, config: RunConfig, run_dir: Path, on_eval: Callable[[], None] | None = None) -> None:
+        super().__init__(config.eval_every)
+        self.config, self.run_dir, self.on_eval = config, run_dir, on_eval
+        self.history: list[dict[str, float]] = []
+        self.episodes = config.eval_episodes
         # PointLift envs are cheap: all episodes at once, one batched predict per step (robosuite: one env)
         n_envs = self.episodes if config.env == "pointlift" else 1
         self.envs = [make_eval_env(config) for _ in range(n_envs)]
+        self._start = time.perf_counter()
+
+    @property
+    def last(self) -> dict[str, float] | None:
+        """The latest evaluation."""
+        return self.history[-1] if self.history else None
 
     def _run(self) -> None:
         result = evaluate_policy(self.model, self.envs, self.episodes, seed=self.config.seed + 10_000)
-        self.logger.record("phirl/select_success_rate", result["success_rate"])
+        self.logger.record("phirl/eval_success_rate", result["success_rate"])
         best = max(map(self._score, self.history), default=None)
-        self.history.append(
-            {
-                "timesteps": self.model.num_timesteps,
-                "success_rate": result["success_rate"],
-                "env_reward_mean": result["env_reward_mean"],
-            }
-        )
-        if best is None or self._score(self.history[-1]) > best:
+        row = {
+            "timesteps": self.model.num_timesteps,
+            "success_rate": result["success_rate"],
+            "env_reward_mean": result["env_reward_mean"],
+            "seconds": round(time.perf_counter() - self._start, 1),
+        }
+        self.history.append(row)
+        self._append(row)
+        if best is None or self._score(row) > best:
             buffer = io.BytesIO()
             self.model.save(buffer)
             write_atomic(self.run_dir / "policy_best.zip", buffer.getvalue())
+        if self.on_eval is not None:
+            self.on_eval()
+
+    def _append(self, row: dict[str, float]) -> None:
+        path = self.run_dir / self.FILE
+        new = not path.exists() or len(self.history) == 1
+        with open(path, "w" if new else "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.COLUMNS)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
 
     @staticmethod
     def _score(evaluation: dict[str, float]) -> tuple[float, float]:
@@ -108,14 +138,27 @@ class SelectBestCallback(_PeriodicCallback):
         return self.history
 
     def load_state(self, state: Any) -> None:
-        """Restore :meth:`state`."""
+        """Restore :meth:`state`, and ``eval_curve.csv`` as it was at the checkpoint."""
         self.history = list(state)
+        if self.history:
+            write_csv(self.run_dir / self.FILE, self.history, self.COLUMNS)
+            self._start = time.perf_counter() - self.history[-1]["seconds"]
 
     def _on_training_end(self) -> None:
         if not self.history or self.history[-1]["timesteps"] < self.num_timesteps:
-            self._run()  # the final policy competes too
+            self._run()  # the final policy is always evaluated
         for env in self.envs:
             env.close()
+
+
+def write_csv(path: Path, rows: list[dict[str, float]], columns: Sequence[str] | None = None) -> None:
+    """Write rows as CSV atomically; default columns: every key any row has, ``timesteps`` first."""
+    if columns is None:
+        columns = sorted({k for row in rows for k in row}, key=lambda k: (k != "timesteps", k))
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 class OnlineAnnotationCallback(_PeriodicCallback):

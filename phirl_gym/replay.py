@@ -27,6 +27,8 @@ class PHIRLReplayBuffer(ReplayBuffer):
         super().__init__(*args, **kwargs)
         self.reward_source: RewardSource | None = None
         self.reward_kind = "f"
+        self.keep_terminal_potential = False
+        """Compute ``f`` as if no transition were terminal (``RunConfig.keep_terminal_potential``)."""
         self.expert_rows = 0
         """Rows at the start of the buffer that hold demonstrations (until it wraps)."""
 
@@ -59,7 +61,8 @@ class PHIRLReplayBuffer(ReplayBuffer):
         """``(obs, next_obs, actions, terminated)`` of the last ``window`` rows of policy transitions.
 
         Until the buffer wraps, the demonstration rows are never among them. Arrays are flat over the
-        sub-environments; ``terminated`` excludes time-limit truncation.
+        sub-environments; ``terminated`` excludes time-limit truncation (and is 0 with
+        :attr:`keep_terminal_potential`).
         """
         end = self.pos  # the next write position: the newest transition is end - 1
         start = end - window if self.full else max(end - window, self.expert_rows)
@@ -68,7 +71,7 @@ class PHIRLReplayBuffer(ReplayBuffer):
         next_obs = self.next_observations[steps].reshape(-1, *self.obs_shape)
         actions = self.actions[steps].reshape(-1, self.action_dim)
         terminated = (self.dones[steps] * (1 - self.timeouts[steps])).reshape(-1)
-        return obs, next_obs, actions, terminated
+        return obs, next_obs, actions, terminated * (not self.keep_terminal_potential)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         samples = super()._get_samples(batch_inds, env)
@@ -76,7 +79,7 @@ class PHIRLReplayBuffer(ReplayBuffer):
             return samples
         obs = samples.observations.cpu().numpy()
         next_obs = samples.next_observations.cpu().numpy()
-        terminated = samples.dones.cpu().numpy().reshape(-1)
+        terminated = samples.dones.cpu().numpy().reshape(-1) * (not self.keep_terminal_potential)
         if self.reward_kind == "g":
             rewards = self.reward_source.reward(obs)
         else:

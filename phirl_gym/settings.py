@@ -38,22 +38,21 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "n_shape": 8,
     },
 }
-#: Loop defaults per env (the RunConfig fields whose default is None). PointLift's training success rises
-#: and collapses as the learned reward moves, so its runs evaluate the policy every 1000 steps (20
-#: episodes in lockstep, ~0.03 s) and keep the best as ``policy.zip``.
+#: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
+#: every 1000 steps (20 episodes in lockstep, ~0.03 s); a Lift evaluation costs ~20 s (10 x 300 steps).
 DEFAULT_RUN: dict[str, dict[str, Any]] = {
     "pointlift": {
         "update_every": 50,
         "policy_window": 1000,
-        "select_every": 1000,
-        "select_episodes": 20,
+        "eval_every": 1000,
+        "eval_episodes": 20,
         "online_every": 0,
     },
     "lift": {
         "update_every": 100,
         "policy_window": 5000,
-        "select_every": 50_000,
-        "select_episodes": 10,
+        "eval_every": 25_000,
+        "eval_episodes": 10,
         "online_every": 0,
     },
 }
@@ -72,20 +71,28 @@ DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
     ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
 }
 
+#: The discriminator's ``log π`` term (RunConfig.disc_log_pi).
+LOG_PI_MODES = ("policy", "alpha", "none")
 #: Loop settings that must be whole numbers of at least this much.
 _LOWEST = {
     "timesteps": 1,
     "n_envs": 1,
     "update_every": 1,
     "policy_window": 1,
-    "select_every": 0,
-    "select_episodes": 1,
+    "eval_every": 0,
+    "eval_episodes": 1,
     "online_every": 0,
     "online_rollouts": 1,
     "checkpoint_every": 0,
     "torch_threads": 1,
 }
-_CHOICES = {"env": tuple(ENV_IDS), "method": ("phirl", "airl"), "algo": ("sac", "ppo"), "reward": ("f", "g")}
+_CHOICES = {
+    "env": tuple(ENV_IDS),
+    "method": ("phirl", "airl"),
+    "algo": ("sac", "ppo"),
+    "reward": ("f", "g"),
+    "disc_log_pi": LOG_PI_MODES,
+}
 
 
 @dataclass
@@ -136,12 +143,29 @@ class RunConfig:
     """Env steps between checkpoints (0: none)."""
     torch_threads: int = 1
     """Threads of torch (small policy nets run fastest single-threaded)."""
-    select_every: int | None = None
-    """Every this many env steps, evaluate the deterministic policy on ``select_episodes`` episodes of a
-    separate env (fixed seed) and keep the best one as ``policy.zip`` (the last is ``policy_last.zip``), as
-    the paper picks its best models; 0 keeps the last policy."""
-    select_episodes: int | None = None
-    """Episodes of each selection evaluation."""
+    eval_every: int | None = None
+    """Every this many env steps (and at the end), evaluate the current deterministic policy on
+    ``eval_episodes`` episodes of a separate env (fixed seed) and append the result to ``eval_curve.csv``;
+    the best policy so far is kept as ``policy_best.zip`` (``policy.zip`` is the final one). 0: only at
+    the end."""
+    eval_episodes: int | None = None
+    """Episodes of each evaluation."""
+    disc_log_pi: str = "policy"
+    """The ``log π(a|s)`` term of the discriminator's logit ``f − log π``: ``policy`` (AIRL's), ``alpha``
+    (scaled by SAC's entropy coefficient, as max-ent consistency suggests; PPO: as ``policy``) or
+    ``none`` (a state-only discriminator, logit ``f``)."""
+    hold_success: bool = False
+    """Extend each successful demonstration with its final state held until the horizon (an absorbing
+    self-loop, as DAC's absorbing state), so the discriminator has seen staying at success: demos stop at
+    their first success, training episodes run on."""
+    keep_terminal_potential: bool = False
+    """Compute ``f`` as if no transition were terminal: the potential of the state an episode terminates
+    in is kept (``f = g + γh(s') − h(s)`` on the last step too) instead of zeroed. With
+    ``terminate_on_success`` (the envs here end episodes no other way), ending at success then keeps the
+    progress reached instead of paying back ``h``; the demos' ends are not terminal either."""
+    terminate_on_success: bool = False
+    """End training episodes at the first success, as the demonstrations end (their last transition is
+    then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes."""
     online_every: int | None = None
     """PHIRL's optional online step (Algorithm 1, line 10): every this many env steps the policy plays
     ``online_rollouts`` episodes in a separate env, simulated annotators label them from the env's oracle
@@ -215,4 +239,4 @@ def _plain(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-__all__ = ["DEFAULT_ALGO", "DEFAULT_RUN", "DEFAULT_TRAINER", "RunConfig"]
+__all__ = ["DEFAULT_ALGO", "DEFAULT_RUN", "DEFAULT_TRAINER", "LOG_PI_MODES", "RunConfig"]

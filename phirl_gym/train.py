@@ -2,16 +2,15 @@
 
 A run directory holds ``config.json`` (the resolved :class:`~phirl_gym.settings.RunConfig`: every
 setting the run used), ``reward.safetensors`` (the learned reward net), ``trainer.safetensors`` (full
-trainer state), ``policy.zip`` (SB3), ``metrics.csv`` (one row per PHIRL round) and the latest
-checkpoint (:mod:`phirl_gym.checkpoints`, for ``--resume``). Runs that select their best policy
-(``select_every`` > 0) also write ``selection.csv`` (one row per evaluation); their ``policy.zip`` is the
-best policy and ``policy_last.zip`` the last. With the same seed a resumed PointLift run ends with exactly
-the reward net of an uninterrupted one.
+trainer state), ``policy.zip`` (the final SB3 policy), ``eval_curve.csv`` (the current policy evaluated
+every ``eval_every`` steps, a row appended as each is measured), ``policy_best.zip`` (the best of those
+evaluations, for reference), ``metrics.csv`` (one row per PHIRL round, rewritten at each evaluation) and
+the latest checkpoint (:mod:`phirl_gym.checkpoints`, for ``--resume``). With the same seed a resumed
+PointLift run ends with exactly the reward net of an uninterrupted one.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import io
 import json
@@ -32,15 +31,15 @@ from stable_baselines3.common.vec_env import VecEnv
 from phirl_gym import Trainer
 from phirl_gym.callbacks import PHIRLCallback, PPOPHIRLCallback, SACPHIRLCallback
 from phirl_gym.checkpoints import Checkpoint, Stateful, has_checkpoint, load_checkpoint
-from phirl_gym.data import atomic_path, write_atomic
+from phirl_gym.data import write_atomic
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
 from phirl_gym.expert import ExpertData, load_demonstrations
-from phirl_gym.periodic import CheckpointCallback, OnlineAnnotationCallback, SelectBestCallback
-from phirl_gym.progress import RichProgressCallback
+from phirl_gym.periodic import CheckpointCallback, EvalCurveCallback, OnlineAnnotationCallback, write_csv
+from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.settings import RunConfig
-from phirl_gym.wrappers import PHIRLVecReward
+from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
 
 CONFIG_FILE = "config.json"
 
@@ -54,8 +53,9 @@ class Run:
     env: PHIRLVecReward
     model: BaseAlgorithm
     phirl: PHIRLCallback
-    periodic: dict[str, Stateful]
-    """Stateful periodic callbacks by name (``select``, ``online``)."""
+    evals: EvalCurveCallback
+    stateful: dict[str, Stateful]
+    """The callbacks a checkpoint keeps, by name (``phirl``, ``eval``, ``online``)."""
 
 
 def resolve(config: RunConfig) -> RunConfig:
@@ -71,7 +71,11 @@ def resolve(config: RunConfig) -> RunConfig:
 def make_env(config: RunConfig) -> VecEnv:
     """The vectorised training env (not yet wrapped with the learned reward)."""
     return make_vec_env(
-        ENV_IDS[config.env], n_envs=config.n_envs, seed=config.seed, env_kwargs=config.env_kwargs()
+        ENV_IDS[config.env],
+        n_envs=config.n_envs,
+        seed=config.seed,
+        env_kwargs=config.env_kwargs(),
+        wrapper_class=EndAtSuccess if config.terminate_on_success else None,
     )
 
 
@@ -92,9 +96,12 @@ def make_phirl_callback(config: RunConfig, trainer: Any, expert: ExpertData) -> 
             expert,
             update_every=config.update_every,
             policy_window=config.policy_window,
+            log_pi=config.disc_log_pi,
             seed=config.seed,
         )
-    return PPOPHIRLCallback(trainer, expert, normalize_reward=config.normalize_reward, seed=config.seed)
+    return PPOPHIRLCallback(
+        trainer, expert, normalize_reward=config.normalize_reward, log_pi=config.disc_log_pi, seed=config.seed
+    )
 
 
 def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> None:
@@ -121,42 +128,49 @@ def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> None:
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
     """Trainer, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
     annotations = config.annotations if config.method == "phirl" else None
-    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, annotations, config.filter_key)
-    expert = demos.expert
+    demos = load_demonstrations(
+        ENV_IDS[config.env],
+        config.dataset,
+        annotations,
+        config.filter_key,
+        terminal_at_success=config.terminate_on_success and not config.keep_terminal_potential,
+        hold_until=config.horizon if config.hold_success else 0,
+    )
     if checkpoint is None:
         trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
     else:
         trainer = Trainer.load(checkpoint.trainer_path)
     trainer.add_annotated_demos(demos.annotated)
-    env = PHIRLVecReward(make_env(config), trainer, reward=config.reward)
-    phirl = make_phirl_callback(config, trainer, expert)
-    periodic: dict[str, Stateful] = {}
-    if config.select_every > 0:
-        periodic["select"] = SelectBestCallback(config, run_dir)
+    keep = config.keep_terminal_potential
+    env = PHIRLVecReward(make_env(config), trainer, reward=config.reward, keep_terminal_potential=keep)
+    phirl = make_phirl_callback(config, trainer, demos.expert)
+    evals = EvalCurveCallback(
+        config, run_dir, on_eval=lambda: write_csv(run_dir / "metrics.csv", phirl.history)
+    )
+    stateful: dict[str, Stateful] = {"phirl": phirl, "eval": evals}
     if config.method == "phirl" and config.online_every > 0:
-        periodic["online"] = OnlineAnnotationCallback(config, trainer)
+        stateful["online"] = OnlineAnnotationCallback(config, trainer)
     if checkpoint is None:
         model = make_model(config, env)
         if config.algo == "sac" and config.expert_in_replay:
-            model.replay_buffer.add_expert(expert)
+            model.replay_buffer.add_expert(demos.expert)
     else:
         model = checkpoint.load_model(SAC if config.algo == "sac" else PPO, env)
-        checkpoint.restore(model, env, {"phirl": phirl, **periodic})
-    return Run(config, trainer, env, model, phirl, periodic)
+        checkpoint.restore(model, env, stateful)
+    return Run(config, trainer, env, model, phirl, evals, stateful)
 
 
 def _learn(
-    run: Run, run_dir: Path, progress: bool, report: Callable[[int, float | None], None] | None
+    run: Run, run_dir: Path, progress: Mode, report: Callable[[int, float | None], None] | None
 ) -> None:
     config = run.config
-    callbacks: list[BaseCallback] = [
-        run.phirl,
-        RichProgressCallback(config.timesteps, run.phirl, progress, report),
-    ]
-    callbacks.extend(run.periodic.values())  # type: ignore[arg-type]
+    callbacks: list[BaseCallback] = list(run.stateful.values())  # type: ignore[arg-type]
+    # after the evaluations, so that the last status line shows the final one
+    callbacks.append(ProgressCallback(config.timesteps, run.phirl, progress, report, lambda: run.evals.last))
     if config.checkpoint_every > 0:
-        stateful = {"phirl": run.phirl, **run.periodic}
-        callbacks.append(CheckpointCallback(run_dir, config.checkpoint_every, run.trainer, run.env, stateful))
+        callbacks.append(
+            CheckpointCallback(run_dir, config.checkpoint_every, run.trainer, run.env, run.stateful)
+        )
     remaining = config.timesteps - run.model.num_timesteps
     if remaining > 0:
         fresh = run.model.num_timesteps == 0
@@ -168,31 +182,15 @@ def _write_outputs(run: Run, run_dir: Path) -> None:
     run.trainer.save(run_dir / "trainer.safetensors")
     buffer = io.BytesIO()
     run.model.save(buffer)
-    select = run.periodic.get("select")
-    if select is not None and (run_dir / "policy_best.zip").exists():
-        write_atomic(run_dir / "policy_last.zip", buffer.getvalue())
-        os.replace(run_dir / "policy_best.zip", run_dir / "policy.zip")
-    else:
-        write_atomic(run_dir / "policy.zip", buffer.getvalue())
-    write_metrics(run_dir / "metrics.csv", run.phirl.history)
-    if isinstance(select, SelectBestCallback) and select.history:
-        write_metrics(run_dir / "selection.csv", select.history)
-
-
-def write_metrics(path: Path, history: list[dict[str, float]]) -> None:
-    """Write the per-round metrics as CSV (atomically)."""
-    columns = sorted({k for row in history for k in row}, key=lambda k: (k != "timesteps", k))
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows(history)
+    write_atomic(run_dir / "policy.zip", buffer.getvalue())
+    write_csv(run_dir / "metrics.csv", run.phirl.history)
 
 
 def train(
     config: RunConfig,
     out: str | os.PathLike[str],
     resume: bool = False,
-    progress: bool = True,
+    progress: bool | Mode = True,
     report: Callable[[int, float | None], None] | None = None,
 ) -> Path:
     """Run (or resume) a training run and write its outputs under ``out``.
@@ -201,7 +199,8 @@ def train(
         config: The run definition (defaults are resolved here and stored in ``config.json``).
         out: Run directory.
         resume: Continue from the last checkpoint; the stored config must equal ``config``.
-        progress: Show a progress bar.
+        progress: ``True``/``"auto"``: a progress bar on a terminal, a status line every 5% otherwise;
+            ``"bar"``, ``"lines"``, or ``False``/``"off"`` for nothing.
         report: Called every 500 env steps with (env steps, recent training success rate or None), e.g.
             to show the progress of runs in other processes.
 
@@ -218,11 +217,12 @@ def train(
     _open_run_dir(run_dir, config, resume)
     run = _build(config, run_dir, load_checkpoint(run_dir) if resume else None)
     try:
-        _learn(run, run_dir, progress, report)
+        mode: Mode = "auto" if progress is True else "off" if progress is False else progress
+        _learn(run, run_dir, mode, report)
         _write_outputs(run, run_dir)
     finally:
         run.env.close()
     return run_dir
 
 
-__all__ = ["Run", "RunConfig", "make_env", "make_model", "resolve", "train", "write_metrics"]
+__all__ = ["Run", "RunConfig", "make_env", "make_model", "resolve", "train"]

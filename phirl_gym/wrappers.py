@@ -6,8 +6,9 @@
 - :class:`PHIRLVecReward`: an SB3 ``VecEnvWrapper`` used during training. It computes the rewards of all
   sub-environments in one Rust call per step from the live :class:`~phirl_gym.Trainer` (so the reward
   follows every update) and records the transitions the callbacks need.
+- :class:`EndAtSuccess`: ends training episodes at their first success (``RunConfig.terminate_on_success``).
 
-Both keep the environment's own reward in ``info["env_reward"]``.
+All keep the environment's own reward in ``info["env_reward"]``.
 """
 
 from __future__ import annotations
@@ -176,6 +177,19 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, float(reward[0]), terminated, truncated, info
 
 
+class EndAtSuccess(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Ends an episode (``terminated``) at its first success, as demonstrations that stop there do."""
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        super().__init__(env)
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        """Step; ``terminated`` also when ``info["is_success"]``."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated or bool(info.get("is_success", False)), truncated, info
+
+
 @dataclass
 class StepRecord:
     """What :class:`PHIRLVecReward` saw on one vectorised step (arrays over the sub-environments)."""
@@ -203,14 +217,22 @@ class PHIRLVecReward(VecEnvWrapper):
         source: A live :class:`~phirl_gym.Trainer` (training) or a fixed :class:`~phirl_gym.RewardNet`.
         reward: ``"f"`` or ``"g"``.
         keep: How many recent steps to keep in :attr:`records`.
+        keep_terminal_potential: Treat no step as terminal in ``f``: the potential of the state an episode
+            terminates in is kept (``γ h(s')``) rather than zeroed (``RunConfig.keep_terminal_potential``).
     """
 
     def __init__(
-        self, venv: VecEnv, source: RewardSource, reward: RewardKind = "f", keep: int = 100_000
+        self,
+        venv: VecEnv,
+        source: RewardSource,
+        reward: RewardKind = "f",
+        keep: int = 100_000,
+        keep_terminal_potential: bool = False,
     ) -> None:
         super().__init__(venv)
         check_compatible(source, venv.observation_space, _env_obs_keys(venv))
         self.source = source
+        self.keep_terminal_potential = keep_terminal_potential
         self.reward_kind: RewardKind = reward
         self.keep = keep
         self.records: list[StepRecord] = []
@@ -241,7 +263,8 @@ class PHIRLVecReward(VecEnvWrapper):
             successes[i] = bool(info.get("is_success", False))
             if dones[i]:
                 next_obs[i] = info["terminal_observation"]
-                terminated[i] = 0.0 if info.get("TimeLimit.truncated", False) else 1.0
+                truncated = info.get("TimeLimit.truncated", False)
+                terminated[i] = 0.0 if truncated or self.keep_terminal_potential else 1.0
         rewards = learned_reward(self.source, self.reward_kind, self._last_obs, next_obs, terminated)
         self.records.append(
             StepRecord(

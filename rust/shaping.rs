@@ -4,7 +4,8 @@
 //! `Δp̂_k = p̂_k − p̂_{k−1}`, segment returns `G_k = Σ_{t=b_{k−1}}^{b_k−1} g(ŝ_t)` and `h_k = h(ŝ_{b_k})`:
 //! - `loss_r    = mean_k BCE(σ(κΔp̂_k), G_k)` over every segment of the step's demos;
 //! - `loss_rr   = mean BCE(σ(κ(Δp̂_i − Δp̂_j)), G_i − G_j)` over segment pairs i < j of one demo;
-//! - `loss_phi  = mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo;
+//! - `loss_phi  = mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo
+//!   (`phi_pairs` "demo") or of the whole step (`phi_pairs` "all");
 //! - `loss_rank = mean_{failed d} max(0, G(d) − min_{successful d'} G(d') + margin)`, 0 unless the step
 //!   holds both failed and successful demos (success: final progress ≥ threshold).
 
@@ -15,7 +16,7 @@ use ndarray::{concatenate, s, Array1, Array2, ArrayView2, Axis};
 use crate::airl::{bce_with_logits, sigmoid};
 use crate::error::Result;
 use crate::reward::{check_finite, NetParams, RewardNet};
-use crate::trainer::TrainerConfig;
+use crate::trainer::{PhiPairs, ShapeTarget, TrainerConfig};
 use crate::{shape_err, value_err};
 
 /// An annotated demo, validated once when handed to the core.
@@ -105,6 +106,8 @@ struct PackedDemos<'a> {
     spans: Vec<DemoSpan>,
     /// The rows of each segment in the packed `g` input.
     segment_rows: Vec<Range<usize>>,
+    /// The demo of each segment.
+    segment_demo: Vec<usize>,
     /// `Δp̂_k` of each segment.
     gains: Vec<f32>,
     /// `p̂` at each boundary.
@@ -123,10 +126,17 @@ impl<'a> PackedDemos<'a> {
                 net.obs_dim
             ));
         }
-        let mut packed =
-            PackedDemos { demos, spans: Vec::new(), segment_rows: Vec::new(), gains: Vec::new(), levels: Vec::new() };
+        let mut packed = PackedDemos {
+            demos,
+            spans: Vec::new(),
+            segment_rows: Vec::new(),
+            segment_demo: Vec::new(),
+            gains: Vec::new(),
+            levels: Vec::new(),
+        };
         let mut row = 0;
-        for d in demos {
+        for (index, d) in demos.iter().enumerate() {
+            packed.segment_demo.extend(std::iter::repeat_n(index, d.n_segments()));
             let p: Vec<f32> = d.progress.iter().map(|p| p / 100.0).collect();
             let (segments, boundaries) = (packed.gains.len(), packed.levels.len());
             packed.spans.push(DemoSpan {
@@ -155,6 +165,36 @@ impl<'a> PackedDemos<'a> {
         let rows: Vec<Array2<f32>> = self.demos.iter().map(|d| d.states.select(Axis(0), &d.boundaries)).collect();
         let views: Vec<ArrayView2<f32>> = rows.iter().map(|a| a.view()).collect();
         Ok(net.normalize(&concatenate(Axis(0), &views).map_err(|e| shape_err!("{e}"))?.view()))
+    }
+
+    /// Normalised input of `h` for `ShapeTarget::F`: every state of each demo's annotated span, the last
+    /// included (demo `d`'s step `t` of the `g` rows sits at row `t + d` here).
+    fn span_input(&self, net: &RewardNet) -> Result<Array2<f32>> {
+        let views: Vec<ArrayView2<f32>> =
+            self.demos.iter().map(|d| d.states.slice(s![d.boundaries[0]..=d.boundaries[d.n_segments()], ..])).collect();
+        Ok(net.normalize(&concatenate(Axis(0), &views).map_err(|e| shape_err!("{e}"))?.view()))
+    }
+
+    /// The potential part of each segment's `f` return, `Σ_t γ h(ŝ_{t+1}) − h(ŝ_t)`, from `h` on the spans.
+    fn potential_returns(&self, h_span: &Array1<f32>, gamma: f32) -> Vec<f32> {
+        let step = |t: usize| gamma * h_span[t + 1] - h_span[t];
+        self.segment_rows
+            .iter()
+            .zip(&self.segment_demo)
+            .map(|(rows, &d)| rows.clone().map(|t| step(t + d)).sum())
+            .collect()
+    }
+
+    /// The gradient with respect to `h` on the spans from the one with respect to the segment returns.
+    fn spread_potential(&self, d_returns: &[f32], gamma: f32, n_rows: usize) -> Array1<f32> {
+        let mut d_h = Array1::<f32>::zeros(n_rows);
+        for ((rows, &d), &dr) in self.segment_rows.iter().zip(&self.segment_demo).zip(d_returns) {
+            for t in rows.clone() {
+                d_h[t + d + 1] += gamma * dr;
+                d_h[t + d] -= dr;
+            }
+        }
+        d_h
     }
 
     /// Segment returns `G_k = Σ g(ŝ_t)` from the per-state `g`.
@@ -213,12 +253,18 @@ fn loss_rr(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_ret
     loss
 }
 
-/// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo; adds `weight ×`
-/// its gradient with respect to the boundary potentials to `d_h`.
-fn loss_phi(packed: &PackedDemos, h: &Array1<f32>, kappa: f32, weight: f32, d_h: &mut Array1<f32>) -> f64 {
-    let n: usize = packed.spans.iter().map(|s| s.boundaries.len() * (s.boundaries.len() - 1) / 2).sum();
+/// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo (or, with
+/// `PhiPairs::All`, of every demo of the step); adds `weight ×` its gradient with respect to the boundary
+/// potentials to `d_h`.
+fn loss_phi(packed: &PackedDemos, h: &Array1<f32>, config: &TrainerConfig, d_h: &mut Array1<f32>) -> f64 {
+    let (kappa, weight) = (config.progress_scale, config.w_phi);
+    let spans: Vec<Range<usize>> = match config.phi_pairs {
+        PhiPairs::Demo => packed.spans.iter().map(|s| s.boundaries.clone()).collect(),
+        PhiPairs::All => std::iter::once(0..packed.levels.len()).collect(),
+    };
+    let n: usize = spans.iter().map(|s| s.len() * (s.len() - 1) / 2).sum();
     let (levels, mut loss) = (&packed.levels, 0.0);
-    for (i, j) in packed.spans.iter().flat_map(|s| pairs(&s.boundaries)) {
+    for (i, j) in spans.iter().flat_map(pairs) {
         let target = sigmoid(kappa * (levels[j] - levels[i]));
         let x = h[j] - h[i];
         loss += bce_with_logits(target, x) / n as f64;
@@ -267,14 +313,23 @@ pub fn shaping_loss(
     let packed = PackedDemos::new(net, demos)?;
     let (g, g_cache) = net.params.reward.forward_train(packed.g_input(net)?);
     let (h, h_cache) = net.params.potential.forward_train(packed.h_input(net)?);
-    let returns = packed.segment_returns(&g);
+    let mut returns = packed.segment_returns(&g);
+    let span = match config.shape_target {
+        ShapeTarget::G => None,
+        ShapeTarget::F => Some(net.params.potential.forward_train(packed.span_input(net)?)),
+    };
+    if let Some((h_span, _)) = &span {
+        for (r, p) in returns.iter_mut().zip(packed.potential_returns(h_span, net.gamma)) {
+            *r += p;
+        }
+    }
     let mut d_returns = vec![0.0f32; returns.len()];
     let mut d_h = Array1::<f32>::zeros(h.len());
     let kappa = config.progress_scale;
     let mut losses = ShapingLosses {
         r: loss_r(&packed, &returns, kappa, config.w_r, &mut d_returns),
         rr: loss_rr(&packed, &returns, kappa, config.w_rr, &mut d_returns),
-        phi: loss_phi(&packed, &h, kappa, config.w_phi, &mut d_h),
+        phi: loss_phi(&packed, &h, config, &mut d_h),
         rank: loss_rank(&packed, &returns, config, &mut d_returns),
         total: 0.0,
     };
@@ -285,6 +340,10 @@ pub fn shaping_loss(
     if let Some(grads) = grads {
         net.params.reward.backward(&g_cache, &packed.spread(&d_returns).view(), &mut grads.reward);
         net.params.potential.backward(&h_cache, &d_h.view(), &mut grads.potential);
+        if let Some((h_span, span_cache)) = &span {
+            let d_span = packed.spread_potential(&d_returns, net.gamma, h_span.len());
+            net.params.potential.backward(span_cache, &d_span.view(), &mut grads.potential);
+        }
     }
     check_finite("shaping loss", [losses.total as f32].iter())?;
     Ok(losses)
@@ -329,11 +388,29 @@ mod tests {
             [0.0, 0.0, 0.0, 1.0],
             [0.7, 1.3, 0.4, 2.0],
         ] {
-            let p = params(w);
-            assert_gradients_match_finite_differences(&mut net, |net, grads| {
-                shaping_loss(net, &refs, &p, grads).expect("valid").total
-            });
+            for (target, pairs) in [(ShapeTarget::G, PhiPairs::Demo), (ShapeTarget::F, PhiPairs::All)] {
+                let p = TrainerConfig { shape_target: target, phi_pairs: pairs, ..params(w) };
+                assert_gradients_match_finite_differences(&mut net, |net, grads| {
+                    shaping_loss(net, &refs, &p, grads).expect("valid").total
+                });
+            }
         }
+    }
+
+    #[test]
+    fn f_returns_add_the_discounted_potential_steps_to_g() {
+        let mut rng = ChaCha8Rng::seed_from_u64(29);
+        let net = RewardNet::new(4, &[5], 0.9, 3, None).expect("valid");
+        let demos = demos(&mut rng);
+        let refs: Vec<&Demo> = vec![&demos[2], &demos[3]];
+        let packed = PackedDemos::new(&net, &refs).expect("valid");
+        let g = net.params.reward.forward(&packed.g_input(&net).expect("ok").view());
+        let h = net.params.potential.forward(&packed.span_input(&net).expect("ok").view());
+        let f = packed.potential_returns(&h, 0.9);
+        // demo 1's only segment covers its steps 0..5, rows 9..14 of g and 10..16 of the spans
+        let expected: f32 = (0..5).map(|t| 0.9 * h[10 + t + 1] - h[10 + t]).sum();
+        assert!((f[4] - expected).abs() < 1e-6, "{} vs {expected}", f[4]);
+        assert_eq!(h.len(), g.len() + 2);
     }
 
     #[test]

@@ -43,6 +43,45 @@ pub struct TrainerConfig {
     pub progress_scale: f32,
     pub success_threshold: f32,
     pub rank_margin: f32,
+    /// Trainer files written before this field existed compared pairs within a demo: they load so.
+    #[serde(default = "PhiPairs::within_demos")]
+    pub phi_pairs: PhiPairs,
+    /// Files written before this field existed shaped segment sums of `g`: they load so.
+    #[serde(default = "ShapeTarget::reward_only")]
+    pub shape_target: ShapeTarget,
+}
+
+/// What the segment returns of eq. 5, 6 and 8 sum (`TrainerConfig.shape_target`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShapeTarget {
+    /// `Σ g(ŝ_t)` over the segment's steps.
+    G,
+    /// `Σ f = Σ g(ŝ_t) + γ h(ŝ_{t+1}) − h(ŝ_t)`: AIRL's per-step reward without `log π` (the potential
+    /// part telescopes, up to discounting, to `γ h(end) − h(start)`).
+    F,
+}
+
+impl ShapeTarget {
+    fn reward_only() -> Self {
+        ShapeTarget::G
+    }
+}
+
+/// Which boundary pairs eq. 7 compares (`TrainerConfig.phi_pairs`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PhiPairs {
+    /// Pairs of boundaries of one demo (the paper's reading): each demo's offset of `h` stays free.
+    Demo,
+    /// Every pair of the step's boundaries, across demos: one global order of `h` by progress.
+    All,
+}
+
+impl PhiPairs {
+    fn within_demos() -> Self {
+        PhiPairs::Demo
+    }
 }
 
 impl TrainerConfig {
@@ -362,6 +401,8 @@ pub mod tests {
             progress_scale: 10.0,
             success_threshold: 90.0,
             rank_margin: 0.0,
+            phi_pairs: PhiPairs::Demo,
+            shape_target: ShapeTarget::G,
         }
     }
 
@@ -408,7 +449,8 @@ pub mod tests {
     #[test]
     fn config_written_by_the_hand_written_writer_still_loads() {
         // `trainer_config` metadata of a trainer file saved before the config was derived with serde (keys
-        // sorted). A field added later makes this fail ("missing field"): files saved before it lack it.
+        // sorted), and before `phi_pairs` existed (such files load with pairs within a demo). A field
+        // added later without a file default makes this fail ("missing field"): files saved before it lack it.
         let old = r#"{"adam_betas":[0.9,0.999],"adam_eps":1e-8,"demos_per_step":2,"disc_batch_size":8,"disc_lr":0.001,"gamma":0.99,"hidden":[16,16],"label_smoothing":0.0,"n_disc":2,"n_shape":2,"normalize_obs":true,"progress_scale":10.0,"rank_margin":0.0,"seed":7,"shape_lr":0.001,"success_threshold":90.0,"w_phi":1.0,"w_r":1.0,"w_rank":1.0,"w_rr":1.0,"weight_decay":0.0}"#;
         assert_eq!(TrainerConfig::from_json(old).expect("valid"), test_config());
     }

@@ -99,7 +99,7 @@ def test_every_scalar_run_config_field_is_a_flag(captured, tmp_path):
 def test_help_shows_each_fields_docstring():
     text = build_parser()._subparsers._group_actions[0].choices["train"].format_help()
     for flag, words in (
-        ("--select-episodes", "Episodes of each selection evaluation"),
+        ("--eval-episodes", "Episodes of each evaluation"),
         ("--torch-threads", "Threads of torch"),
         ("--no-expert-in-replay", "as in DAC"),
         ("--timesteps", "default: 30000"),

@@ -358,9 +358,11 @@ def with_demos(rust: RustTrainer, twin: TorchTrainer, demos, online=()) -> None:
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS, ids=NET_IDS)
 @pytest.mark.parametrize("case", list(SHAPING_CASES))
-def test_shaping_losses_and_gradients(dim, hidden, case, tmp_path):
+@pytest.mark.parametrize(("phi_pairs", "shape_target"), [("demo", "g"), ("all", "f")])
+def test_shaping_losses_and_gradients(dim, hidden, case, phi_pairs, shape_target, tmp_path):
     spec, indices = SHAPING_CASES[case]
-    rust, twin, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
+    cfg = config(hidden, phi_pairs=phi_pairs, shape_target=shape_target)
+    rust, twin, rng = synced_pair(dim, cfg, warm_up=True, tmp_dir=tmp_path)
     demos = make_demos(rng, dim, spec)
     with_demos(rust, twin, demos)
     metrics, grads = rust.shaping_gradients(indices)
@@ -384,14 +386,16 @@ def test_shaping_losses_and_gradients(dim, hidden, case, tmp_path):
         f"loss_rank: rust {metrics['loss_rank']!r} torch {twin_metrics['loss_rank']!r}"
     )
 
-    # h enters the shaping losses only through differences h_j - h_i: its output bias has no gradient.
+    # With target g, h enters the shaping losses only through differences h_j - h_i: its output bias has
+    # no gradient (with target f it also enters as γh' − h, whose bias gradient is (γ − 1) times others).
     out_bias = f"potential.{2 * len(hidden)}.bias"
     potential_scale = max(
         float(np.max(np.abs(v))) for k, v in twin_grads.items() if k.startswith("potential.")
     )
-    for g in (grads, twin_grads):
-        assert abs(float(g[out_bias][0])) <= 1e-5 * potential_scale, f"{out_bias}: {g[out_bias]}"
-    assert_layers_close(grads, twin_grads, "d loss_shape", skip=[out_bias])
+    if shape_target == "g":
+        for g in (grads, twin_grads):
+            assert abs(float(g[out_bias][0])) <= 1e-5 * potential_scale, f"{out_bias}: {g[out_bias]}"
+    assert_layers_close(grads, twin_grads, "d loss_shape", skip=[out_bias] if shape_target == "g" else [])
     assert_same_state(rust, twin, "after shaping_gradients")
 
 
@@ -762,6 +766,8 @@ def test_config_fields_are_all_exercised():
         "demos_per_step",
         "success_threshold",
         "w_r",
+        "phi_pairs",  # both values: test_shaping_losses_and_gradients
+        "shape_target",  # both values: test_shaping_losses_and_gradients
     }
     assert allowed <= set(core), f"not core fields: {sorted(allowed - set(core))}"
     assert same <= allowed, f"parity config leaves these at their defaults: {sorted(same - allowed)}"

@@ -69,3 +69,21 @@ def test_the_reward_wrapper_restores_its_envs_mid_episode():
     again = [other.step(actions)[0] for _ in range(3)]
     np.testing.assert_array_equal(np.stack(after), np.stack(again))
     assert [s["t"] for s in saved["envs"]] == [1, 1]
+
+
+def test_kept_terminal_potential_treats_no_transition_as_terminal():
+    env, trainer, _ = setup()
+    model = SAC("MlpPolicy", env, replay_buffer_class=PHIRLReplayBuffer, seed=0)
+    buffer = model.replay_buffer
+    obs = np.ones((1, env.observation_space.shape[0]), np.float32)
+    for done in (0.0, 1.0):
+        buffer.add(obs, obs * 2, np.zeros((1, 4), np.float32), np.zeros(1), np.array([done]), [{}])
+    buffer.reward_source = trainer
+    np.testing.assert_array_equal(buffer.recent_policy_transitions(10)[3], [0.0, 1.0])
+    zeroed = buffer._get_samples(np.array([1])).rewards.numpy().ravel()
+    np.testing.assert_allclose(zeroed, trainer.shaped(obs, obs * 2, np.ones(1)), rtol=1e-6)
+    buffer.keep_terminal_potential = True
+    np.testing.assert_array_equal(buffer.recent_policy_transitions(10)[3], [0.0, 0.0])
+    kept = buffer._get_samples(np.array([1])).rewards.numpy().ravel()
+    np.testing.assert_allclose(kept, trainer.shaped(obs, obs * 2, np.zeros(1)), rtol=1e-6)
+    assert not np.allclose(kept, zeroed)  # the potential of the terminal state is in the kept reward

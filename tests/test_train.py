@@ -26,7 +26,7 @@ def test_unset_loop_fields_take_the_env_defaults():
     for env in ("pointlift", "lift"):
         run = config(env=env).resolved()
         assert {name: getattr(run, name) for name in DEFAULT_RUN[env]} == DEFAULT_RUN[env]
-    assert config(select_episodes=3).resolved().select_episodes == 3
+    assert config(eval_episodes=3).resolved().eval_episodes == 3
 
 
 def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
@@ -47,9 +47,10 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"timesteps": 0}, "timesteps"),
         ({"update_every": 0}, "update_every"),
         ({"policy_window": -5}, "policy_window"),
-        ({"select_every": -1}, "select_every"),
-        ({"select_episodes": 0}, "select_episodes"),
-        ({"select_episodes": 2.5}, "select_episodes"),
+        ({"eval_every": -1}, "eval_every"),
+        ({"eval_episodes": 0}, "eval_episodes"),
+        ({"eval_episodes": 2.5}, "eval_episodes"),
+        ({"disc_log_pi": "sometimes"}, "disc_log_pi"),
         ({"annotations": ""}, "annotations"),
         ({"online_every": -1}, "online_every"),
         ({"online_rollouts": 0}, "online_rollouts"),
@@ -68,7 +69,7 @@ def test_unknown_fields_are_named():
 
 def test_phirl_train_reports_a_bad_config_file_in_one_line(tmp_path):
     bad = tmp_path / "run.json"
-    bad.write_text(json.dumps({"select_episodes": 0}))
+    bad.write_text(json.dumps({"eval_episodes": 0}))
     out = tmp_path / "r"
     args = ["--env", "pointlift", "--dataset", "d.hdf5", "--annotations", "a.json", "--out", str(out)]
     done = subprocess.run(
@@ -77,7 +78,7 @@ def test_phirl_train_reports_a_bad_config_file_in_one_line(tmp_path):
         text=True,
     )
     assert done.returncode == 2
-    assert "select_episodes" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert "eval_episodes" in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert not out.exists()
 
 
@@ -104,3 +105,72 @@ def test_the_online_step_annotates_policy_rollouts_into_the_trainer():
     again.load_state(online.state())
     assert again.trainer.n_annotated == 3
     assert again.rng.integers(2**31) == online.rng.integers(2**31)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    from phirl_gym.data.annotate import annotate
+    from phirl_gym.data.collect import collect
+
+    root = tmp_path_factory.mktemp("tiny")
+    data, ann = root / "d.hdf5", root / "a.json"
+    collect("pointlift", "mh", data, n_demos=12, seed=0, progress=False)
+    annotate(data, ann, fraction=0.25, seed=0, progress=False)
+    return data, ann
+
+
+def tiny_run(tiny_data, **fields):
+    data, ann = tiny_data
+    base = {"dataset": str(data), "annotations": str(ann), "timesteps": 1000, "eval_every": 400}
+    return RunConfig.from_dict({"env": "pointlift", "checkpoint_every": 0, **base, **fields})
+
+
+def test_without_a_terminal_a_run_prints_status_lines_and_writes_its_curve_as_it_goes(
+    tiny_data, tmp_path, capsys
+):
+    from phirl_gym.train import train
+
+    seen = []
+    train(tiny_run(tiny_data), tmp_path / "r", progress="lines", report=lambda s, _: seen.append(s))
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("train ")]
+    assert len(lines) >= 20 and "steps/s" in lines[-1] and "1000/1000 (100%)" in lines[-1]
+    assert "eval 0." in lines[-1] or "eval 1." in lines[-1]
+    curve = (tmp_path / "r" / "eval_curve.csv").read_text().splitlines()
+    assert curve[0] == "timesteps,success_rate,env_reward_mean,seconds"
+    assert [row.split(",")[0] for row in curve[1:]] == ["400", "800", "1000"]  # every 400 and the end
+    metrics = (tmp_path / "r" / "metrics.csv").read_text().splitlines()
+    assert {"log_pi_demo_median", "g_policy_mean", "disc_acc_expert"} <= set(metrics[0].split(","))
+    assert (tmp_path / "r" / "policy_best.zip").exists() and seen[-1] == 1000
+
+
+def test_ending_episodes_at_success_marks_the_demos_successful_ends_terminal(tiny_data):
+    from phirl_gym.expert import load_demonstrations
+
+    data, _ = tiny_data
+    plain = load_demonstrations("phirl_gym/PointLift-v0", data)
+    ended = load_demonstrations("phirl_gym/PointLift-v0", data, terminal_at_success=True)
+    held = load_demonstrations("phirl_gym/PointLift-v0", data, hold_until=50)
+    successful = [d for d in plain.dataset.demos if d.attrs["success"]]
+    assert 0 < len(successful) < len(plain.dataset.demos)  # mh: failures too
+    assert plain.expert.terminated.sum() == 0 and ended.expert.terminated.sum() == len(successful)
+    extra = sum(50 - len(d.actions) for d in successful)
+    assert len(held.expert) == len(plain.expert) + extra
+    np.testing.assert_array_equal(
+        held.expert.obs[len(plain.expert) :], held.expert.next_obs[len(plain.expert) :]
+    )
+
+
+def test_alignment_scores_a_run_on_held_out_demos(tiny_data, tmp_path):
+    from phirl_gym.cli import main
+    from phirl_gym.train import train
+
+    data, ann = tiny_data
+    run = train(tiny_run(tiny_data, timesteps=300, eval_every=0), tmp_path / "r", progress=False)
+    assert main(["alignment", str(run), "--dataset", str(data), "--annotations", str(ann)]) == 0
+    result = json.loads((run / "alignment.json").read_text())
+    assert (
+        result["demos"] == 3
+        and -1.0 <= result["segment_rho"] <= 1.0
+        and -1.0 <= result["potential_rho"] <= 1.0
+    )
+    assert main(["alignment", str(tmp_path), "--dataset", str(data), "--annotations", str(ann)]) == 2

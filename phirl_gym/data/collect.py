@@ -1,12 +1,14 @@
 """Collect robomimic-format demonstration datasets with scripted operators.
 
-Two presets, shaped like robomimic's Lift datasets:
+Three presets, the first two shaped like robomimic's Lift datasets:
 
 * ``ph`` (proficient human): 200 *successful* demos by one proficient operator, ``better_1``. An
   episode that fails anyway is discarded and the slot retried with the next seed (attr ``attempt``).
 * ``mh`` (multi-human): 300 demos by six operators, 50 each: ``worse_1``, ``worse_2``, ``okay_1``,
   ``okay_2``, ``better_1``, ``better_2`` (stored in that order). Failed demos are kept: they end when
   the operator gives up, or at the horizon.
+* ``lq`` (low quality): 200 demos by the four weaker operators of ``mh`` (``worse_1``, ``worse_2``,
+  ``okay_1``, ``okay_2``), failures kept: a dataset on which imitation alone should struggle.
 
 ``n_demos`` scales a preset down (or up) keeping the proportions: every operator gets ``n_demos // k``
 demos and the first ``n_demos % k`` operators one more (``k`` = number of operators, so mh needs at
@@ -61,8 +63,8 @@ from phirl_gym.data.operators import ENV_KINDS, EnvKind, ScriptedOperator, Skill
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError, PhirlError
 
-Preset = Literal["ph", "mh"]
-PRESETS: tuple[Preset, ...] = ("ph", "mh")
+Preset = Literal["ph", "mh", "lq"]
+PRESETS: tuple[Preset, ...] = ("ph", "mh", "lq")
 
 #: Operators (id, skill) and total demos of each preset.
 PRESET_OPERATORS: dict[Preset, tuple[tuple[str, Skill], ...]] = {
@@ -75,8 +77,9 @@ PRESET_OPERATORS: dict[Preset, tuple[tuple[str, Skill], ...]] = {
         ("better_1", "better"),
         ("better_2", "better"),
     ),
+    "lq": (("worse_1", "worse"), ("worse_2", "worse"), ("okay_1", "okay"), ("okay_2", "okay")),
 }
-PRESET_DEMOS: dict[Preset, int] = {"ph": 200, "mh": 300}
+PRESET_DEMOS: dict[Preset, int] = {"ph": 200, "mh": 300, "lq": 200}
 #: Episodes tried per ph slot before giving up on a successful demo.
 PH_MAX_ATTEMPTS = 20
 #: Per-demo dataset holding the simulator state after the last action (a phirl_gym extension).
@@ -146,7 +149,7 @@ def plan_jobs(env: EnvKind, preset: Preset, n_demos: int | None = None, seed: in
 
     Args:
         env: ``"lift"`` or ``"pointlift"``.
-        preset: ``"ph"`` or ``"mh"``.
+        preset: ``"ph"``, ``"mh"`` or ``"lq"``.
         n_demos: Total demos; default the preset's (200 ph, 300 mh).
         seed: Collection seed.
 
@@ -184,7 +187,7 @@ def split_masks(
     Args:
         names: Demo names in storage order.
         skills: Skill of each demo.
-        preset: ``"ph"`` or ``"mh"`` (mh adds the skill masks).
+        preset: ``"ph"``, ``"mh"`` or ``"lq"`` (mh and lq add the skill masks).
         seed: Seed of the train/valid split.
 
     Returns:
@@ -198,7 +201,7 @@ def split_masks(
         "train": [m for i, m in enumerate(names) if i not in valid_idx],
         "valid": [m for i, m in enumerate(names) if i in valid_idx],
     }
-    if preset == "mh":
+    if preset != "ph":
         groups = ("worse", "okay", "better")
         for g in groups:
             masks[g] = [m for m, s in zip(names, skills, strict=True) if s == g]

@@ -65,6 +65,11 @@ class StepDemos:
     """``(Q,)`` and ``(Q,)``: boundaries ``i < j`` of one demo."""
     phi_target: torch.Tensor
     """``(Q,)`` eq. 7 target of each boundary pair."""
+    boundary_levels: torch.Tensor
+    """``(B,)`` ``p̂`` at every boundary (eq. 7 over every pair of the step, ``phi_pairs`` "all")."""
+    span_states: torch.Tensor
+    """``(R + n_demos, D)`` raw states of every annotated span, its last state included (demo ``d``'s
+    row ``r`` of ``g_states`` is row ``r + d`` here; ``shape_target`` "f")."""
     successful: torch.Tensor
     """Indices of the step's successful demos (final progress >= the success threshold)."""
     failed: torch.Tensor
@@ -86,6 +91,7 @@ class _Packed:
     """Per-demo blocks of a packing: counts per demo, and the flat arrays those counts partition."""
 
     rows: list[np.ndarray]
+    span_rows: list[np.ndarray]
     seg_len: list[np.ndarray]
     dp: list[np.ndarray]
     seg_pairs: list[tuple[np.ndarray, np.ndarray]]
@@ -97,12 +103,13 @@ class _Packed:
 
 def _pack(demos: Sequence[_core.AnnotatedDemo]) -> _Packed:
     """One pass over new demos: their arrays in the blocks the bank keeps (progress maths in float32)."""
-    packed = _Packed([], [], [], [], [], [], [], [])
+    packed = _Packed([], [], [], [], [], [], [], [], [])
     for demo in demos:
         states, b, progress = demo.arrays()
         p_hat = progress / np.float32(100.0)
         k = b.shape[0] - 1
         packed.rows.append(states[b[0] : b[-1]])
+        packed.span_rows.append(states[b[0] : b[-1] + 1])
         packed.seg_len.append(np.diff(b))
         packed.dp.append(p_hat[1:] - p_hat[:-1])
         packed.seg_pairs.append(np.triu_indices(k, 1))
@@ -142,7 +149,7 @@ class DemoBank:
         zeros = torch.zeros(0, dtype=torch.int64)
         self._data, self._online = zeros, zeros  # bank position of each dataset / online demo
         # Per demo (bank position): first and count of rows, segments, boundaries, segment pairs, pairs.
-        self._start = {key: zeros for key in ("rows", "segs", "bnds", "spairs", "bpairs")}
+        self._start = {key: zeros for key in ("rows", "span", "segs", "bnds", "spairs", "bpairs")}
         self._count = dict(self._start)
         self._seg_len = zeros
         self._pairs = {key: (zeros, zeros) for key in ("spairs", "bpairs")}  # local to their demo
@@ -150,7 +157,9 @@ class DemoBank:
         empty = torch.zeros(0, dtype=dtype, device=device)
         self._g_states = torch.zeros((0, obs_dim), dtype=dtype, device=device)
         self._boundary_states = self._g_states
+        self._span_states = self._g_states
         self._targets = {key: empty for key in ("r", "rr", "phi")}
+        self._levels = empty  # p̂ at every boundary
 
     def __len__(self) -> int:
         return int(self._data.numel() + self._online.numel())
@@ -176,6 +185,7 @@ class DemoBank:
     def _append_index(self, packed: _Packed) -> None:
         counts = {
             "rows": [len(r) for r in packed.rows],
+            "span": [len(r) for r in packed.span_rows],
             "segs": [len(s) for s in packed.seg_len],
             "bnds": [len(p) for p in packed.p_hat],
             "spairs": [len(i) for i, _ in packed.seg_pairs],
@@ -204,7 +214,9 @@ class DemoBank:
             new = torch.sigmoid(torch.from_numpy(np.concatenate(logits))).to(self.device, self.dtype)
             self._targets[key] = torch.cat([self._targets[key], new])
         self._g_states = torch.cat([self._g_states, self._to_device(packed.rows)])
+        self._span_states = torch.cat([self._span_states, self._to_device(packed.span_rows)])
         self._boundary_states = torch.cat([self._boundary_states, self._to_device(packed.boundary_rows)])
+        self._levels = torch.cat([self._levels, self._to_device(packed.p_hat)])
 
     def _to_device(self, arrays: list[np.ndarray]) -> torch.Tensor:
         return torch.from_numpy(np.concatenate(arrays)).to(self.device, self.dtype)
@@ -235,6 +247,8 @@ class DemoBank:
             boundary_states=self._boundary_states[self._dev(part["bnds"][0])],
             boundary_pairs=pairs["bpairs"],
             phi_target=self._targets["phi"][self._dev(part["bpairs"][0])],
+            boundary_levels=self._levels[self._dev(part["bnds"][0])],
+            span_states=self._span_states[self._dev(part["span"][0])],
             successful=self._dev(torch.nonzero(success).squeeze(1)),
             failed=self._dev(torch.nonzero(~success).squeeze(1)),
         )

@@ -89,7 +89,7 @@ def reward_pairs_loss(
 def potential_pairs_loss(
     potentials: torch.Tensor, pairs: tuple[torch.Tensor, torch.Tensor], target: torch.Tensor
 ) -> torch.Tensor:
-    """Eq. 7: ``mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)`` over boundary pairs ``i < j`` of one demo."""
+    """Eq. 7: ``mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)`` over the given boundary pairs ``i < j``."""
     i, j = pairs
     return soft_bce_with_logits(target, potentials[j] - potentials[i]).mean()
 
@@ -139,13 +139,23 @@ def shaping_losses(net: TorchRewardNet, step: StepDemos, config: TrainerConfig) 
     Returns:
         The losses, differentiable.
     """
-    g = net.g(net.normalize(step.g_states))
-    returns = g.new_zeros(step.n_segments).index_add(0, step.row_segment, g)
+    per_step = net.g(net.normalize(step.g_states))
+    if config.shape_target == "f":  # f without log π: g(s_t) + γ h(s_{t+1}) − h(s_t) on every annotated step
+        h_span = net.h(net.normalize(step.span_states))
+        at = torch.arange(len(per_step), device=per_step.device) + step.segment_demo[step.row_segment]
+        per_step = per_step + net.gamma * h_span[at + 1] - h_span[at]
+    returns = per_step.new_zeros(step.n_segments).index_add(0, step.row_segment, per_step)
     potentials = net.h(net.normalize(step.boundary_states))
     demo_returns = returns.new_zeros(step.n_demos).index_add(0, step.segment_demo, returns)
     r = reward_loss(returns, step.r_target)
     rr = reward_pairs_loss(returns, step.seg_pairs, step.rr_target)
-    phi = potential_pairs_loss(potentials, step.boundary_pairs, step.phi_target)
+    if config.phi_pairs == "all":  # every pair of the step's boundaries, across demos
+        i, j = torch.triu_indices(len(potentials), len(potentials), 1, device=potentials.device)
+        levels = step.boundary_levels
+        target = torch.sigmoid(config.progress_scale * (levels[j] - levels[i]))
+        phi = potential_pairs_loss(potentials, (i, j), target)
+    else:
+        phi = potential_pairs_loss(potentials, step.boundary_pairs, step.phi_target)
     rank = rank_loss(demo_returns, step.successful, step.failed, config.rank_margin)
     total = config.w_r * r + config.w_rr * rr + config.w_phi * phi + config.w_rank * rank
     return ShapingLosses(r, rr, phi, rank, total, demo_returns.detach())

@@ -1,0 +1,121 @@
+"""``phirl alignment``: how well a learned reward agrees with progress on demos it was not trained on.
+
+For each annotated demo of a dataset, the reward the policy is trained on (``f``, or ``g`` for runs that
+train on ``g``) is summed over each annotated segment; the potential ``h`` is read at each boundary. Three
+numbers summarise the agreement:
+
+- ``segment_rho``: Spearman's ρ between segment returns and the progress gained over the segments
+  (pooled over demos);
+- ``potential_rho``: Spearman's ρ between ``h`` and the progress at the boundaries (pooled over demos:
+  a global order, not one per demo);
+- ``success_over_failure``: the fraction of (successful, failed) demo pairs in which the successful demo
+  earns the higher return over its annotated span (None without both kinds). A demo is successful when
+  its ``success`` attribute says so, else when its final progress is at least 90.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from phirl_gym._core import RewardNet
+from phirl_gym.config import TrainerConfig
+from phirl_gym.data import load_annotations, read_robomimic, write_atomic
+from phirl_gym.errors import ConfigError
+
+
+def _demo_terms(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> tuple[Any, Any]:
+    """Segment returns and boundary potentials of one demo."""
+    span = states[boundaries[0] : boundaries[-1] + 1]
+    if kind == "g":
+        per_step = net.reward(span[:-1])
+    else:
+        per_step = net.shaped(span[:-1], span[1:], np.zeros(len(span) - 1, np.float32))
+    edges = boundaries - boundaries[0]
+    returns = np.add.reduceat(per_step, edges[:-1]) if len(per_step) else np.zeros(0)
+    return returns, net.potential(states[boundaries])
+
+
+def alignment(
+    net: RewardNet, dataset: Any, annotations: Any, kind: str = "f", obs_keys: list[str] | None = None
+) -> dict[str, Any]:
+    """The agreement of ``net`` with ``annotations`` on ``dataset`` (see the module docstring).
+
+    Args:
+        net: The learned reward.
+        dataset: A :class:`~phirl_gym.data.RobomimicDataset`.
+        annotations: An :class:`~phirl_gym.data.AnnotationSet` of (some of) its demos.
+        kind: The reward summed: ``f`` or ``g``.
+        obs_keys: Observation keys of the net (default: the net's).
+    """
+    annotations.validate_against(dataset)
+    keys = obs_keys or net.obs_keys
+    threshold = TrainerConfig.success_threshold
+    seg_returns, gains, potentials, levels, totals, outcomes = [], [], [], [], [], []
+    for name, ann in annotations.demos.items():
+        states = dataset.demo_states(name, keys)
+        boundaries, progress = np.asarray(ann.boundaries()), np.asarray(ann.progress(), np.float64)
+        returns, h = _demo_terms(net, kind, states, boundaries)
+        seg_returns.extend(returns)
+        gains.extend(np.diff(progress))
+        potentials.extend(h)
+        levels.extend(progress)
+        totals.append(float(np.sum(returns)))
+        flag = dataset.demo(name).attrs.get("success")
+        outcomes.append(bool(flag) if flag is not None else bool(progress[-1] >= threshold))
+    won = [t for t, ok in zip(totals, outcomes, strict=True) if ok]
+    lost = [t for t, ok in zip(totals, outcomes, strict=True) if not ok]
+    pairs = [w > f for w in won for f in lost]
+    return {
+        "demos": len(totals),
+        "successful": len(won),
+        "failed": len(lost),
+        "reward": kind,
+        "segment_rho": _spearman(seg_returns, gains),
+        "potential_rho": _spearman(potentials, levels),
+        "success_over_failure": float(np.mean(pairs)) if pairs else None,
+        "worst_success_minus_best_failure": (min(won) - max(lost)) if won and lost else None,
+    }
+
+
+def _spearman(a: list[float], b: list[float]) -> float | None:
+    if len(a) < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
+        return None
+    return float(stats.spearmanr(a, b).statistic)
+
+
+def run_alignment(
+    run: str | os.PathLike[str],
+    dataset: str | os.PathLike[str],
+    annotations: str | os.PathLike[str],
+    out: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """:func:`alignment` of a run's ``reward.safetensors`` (with the run's reward kind); JSON to ``out``.
+
+    Raises:
+        ConfigError: ``run`` is not a finished training run.
+        DatasetError, AnnotationError, ModelFileError: Unreadable inputs (named in the message).
+    """
+    run_dir = Path(run)
+    config_path, model = run_dir / "config.json", run_dir / "reward.safetensors"
+    if not config_path.exists() or not model.exists():
+        raise ConfigError(
+            f"{run_dir}: not a finished training run (needs config.json and reward.safetensors)"
+        )
+    net = RewardNet.load(model)
+    data = read_robomimic(dataset, obs_keys=net.obs_keys)
+    result = alignment(
+        net, data, load_annotations(annotations), kind=json.loads(config_path.read_text())["reward"]
+    )
+    result.update({"run": str(run_dir), "dataset": str(dataset), "annotations": str(annotations)})
+    if out is not None:
+        write_atomic(out, json.dumps(result, indent=2))
+    return result
+
+
+__all__ = ["alignment", "run_alignment"]

@@ -1,0 +1,200 @@
+"""Run a sweep's cells on Ray, one worker process per core, resumably.
+
+A cell whose ``cell.json`` exists is finished and skipped; a cell with a checkpoint resumes from it; any
+other cell starts afresh. A cell that raises, or whose worker process dies, is recorded as failed (in its
+``failed.json`` and the report) and the others go on. Ctrl-C stops the running cells (they resume from
+their last checkpoint next time) and leaves every finished cell intact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from phirl_gym.data import write_atomic
+from phirl_gym.sweep.grid import Cell, DatasetSpec, Grid
+
+#: Data seed offset of a held-out set.
+HELDOUT_SEED_OFFSET = 1000
+CELL_FILE, FAILED_FILE = "cell.json", "failed.json"
+#: Under ``<out>/data``: every dataset's files (the report reads the held-out sets from it).
+FILES_FILE = "files.json"
+
+
+@dataclass(frozen=True)
+class Files:
+    """A dataset's files: what the runs train on and the held-out set (None: no alignment)."""
+
+    dataset: str
+    annotations: str
+    heldout_dataset: str | None = None
+    heldout_annotations: str | None = None
+
+
+def _collect_and_annotate(
+    env: str, spec: DatasetSpec, stem: Path, n_demos: int | None, seed: int, fraction: float
+):
+    from phirl_gym.data.annotate import annotate
+    from phirl_gym.data.collect import collect
+
+    data, ann = stem.with_suffix(".hdf5"), Path(f"{stem}_annotations.json")
+    if not data.exists():
+        collect(
+            env, spec.preset, data, n_demos=n_demos, seed=seed, workers=os.cpu_count() or 1, progress=False
+        )
+    if not ann.exists():
+        annotate(data, ann, fraction=fraction, seed=seed, progress=False)
+    return str(data), str(ann)
+
+
+def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print) -> dict[str, Files]:
+    """Collect and annotate every preset dataset (once: existing files are reused) under ``out/data``."""
+    folder = out / "data"
+    folder.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for name, spec in grid.datasets.items():
+        if spec.preset is None:
+            files[name] = Files(
+                spec.dataset or "", spec.annotations or "", spec.heldout_dataset, spec.heldout_annotations
+            )
+            continue
+        say(f"dataset {name}: {spec.preset}, {spec.n_demos or 'all'} demos, data seed {spec.data_seed}")
+        data, ann = _collect_and_annotate(
+            grid.env, spec, folder / name, spec.n_demos, spec.data_seed, spec.fraction
+        )
+        held: tuple[str | None, str | None] = (None, None)
+        if spec.heldout_demos:
+            seed = spec.data_seed + HELDOUT_SEED_OFFSET
+            held = _collect_and_annotate(
+                grid.env, spec, folder / f"{name}_heldout", spec.heldout_demos, seed, 1.0
+            )
+        files[name] = Files(data, ann, *held)
+    write_atomic(
+        folder / FILES_FILE, json.dumps({k: dataclasses.asdict(v) for k, v in files.items()}, indent=2)
+    )
+    return files
+
+
+def run_cell(config: dict[str, Any], run_dir: str, episodes: int, files: Files) -> dict[str, Any]:
+    """Train (or resume) one cell, evaluate its final policy and its reward's alignment; write cell.json."""
+    import numpy as np
+
+    from phirl_gym.alignment import run_alignment
+    from phirl_gym.checkpoints import has_checkpoint
+    from phirl_gym.evaluate import evaluate_run
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import train
+
+    run, start = Path(run_dir), time.perf_counter()
+    train(RunConfig.from_dict(config), run, resume=has_checkpoint(run), progress=False)
+    evaluation = evaluate_run(run, episodes=episodes, seed=0)
+    curve = np.genfromtxt(run / "eval_curve.csv", delimiter=",", names=True, ndmin=1)
+    result = {
+        "final": {k: evaluation[k] for k in ("episodes", "success_count", "success_rate", "env_reward_mean")},
+        "curve": {"timesteps": curve["timesteps"].tolist(), "success_rate": curve["success_rate"].tolist()},
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    if files.heldout_dataset and files.heldout_annotations:
+        result["alignment"] = run_alignment(run, files.heldout_dataset, files.heldout_annotations)
+    write_atomic(run / CELL_FILE, json.dumps(result, indent=2))
+    return result
+
+
+def _failed(run: Path, message: str) -> None:
+    run.mkdir(parents=True, exist_ok=True)
+    write_atomic(run / FAILED_FILE, json.dumps({"error": message}, indent=2))
+
+
+def run_sweep(
+    grid: Grid,
+    out: str | os.PathLike[str],
+    address: str | None = None,
+    workers: int | None = None,
+    cell_fn: Callable[..., dict[str, Any]] = run_cell,
+    say: Callable[[str], None] = print,
+) -> dict[Cell, str]:
+    """Run every unfinished cell; returns each cell's status (``done``, ``failed``, ``skipped``).
+
+    Args:
+        grid: The grid.
+        out: The sweep's folder (cells in ``<out>/<dataset>/[<variant>/]<method>/seed<k>``).
+        address: An existing Ray cluster (default: a local one with ``workers`` CPUs).
+        workers: Parallel cells on a local cluster (default: the machine's cores).
+        cell_fn: The function run per cell (tests replace it).
+        say: Where progress lines go.
+    """
+    import ray
+
+    root = Path(out)
+    files = prepare_datasets(grid, root, say)
+    status: dict[Cell, str] = {}
+    todo = []
+    for cell in grid.cells():
+        run = root / cell.path
+        if (run / CELL_FILE).exists():
+            status[cell] = "skipped"
+        else:
+            (run / FAILED_FILE).unlink(missing_ok=True)
+            todo.append(cell)
+    say(f"{len(todo)} cells to run, {len(status)} finished before")
+    if not todo:
+        return status
+    if address is None:
+        ray.init(num_cpus=workers or os.cpu_count(), include_dashboard=False, log_to_driver=False)
+    else:
+        ray.init(address=address, log_to_driver=False)
+    try:
+        _dispatch(ray, grid, root, files, todo, cell_fn, status, say)
+    finally:
+        ray.shutdown()
+    return status
+
+
+def _dispatch(
+    ray: Any, grid: Grid, root: Path, files: dict[str, Files], todo: list[Cell], cell_fn, status, say
+):
+    remote = ray.remote(num_cpus=1, max_retries=0)(cell_fn)
+    pending = {}
+    for cell in todo:
+        f = files[cell.dataset]
+        config = grid.run_config(cell, f.dataset, f.annotations)
+        pending[remote.remote(json.loads(config.to_json()), str(root / cell.path), grid.episodes, f)] = cell
+    total, start = len(pending), time.perf_counter()
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=60)
+            for ref in ready:
+                cell = pending.pop(ref)
+                status[cell] = _collect(ray, ref, root / cell.path, cell, say)
+            done = total - len(pending)
+            if not ready:
+                say(f"{done}/{total} cells finished, {time.perf_counter() - start:.0f} s")
+    except KeyboardInterrupt:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        say(f"interrupted: {len(status)} cells finished are kept; run the sweep again to continue")
+        raise
+
+
+def _collect(ray: Any, ref: Any, run: Path, cell: Cell, say: Callable[[str], None]) -> str:
+    try:
+        result = ray.get(ref)
+    except Exception as err:  # a raised error or a dead worker: this cell failed, the sweep goes on
+        cause = getattr(err, "cause", None) or err
+        message = " ".join(f"{type(cause).__name__}: {cause}".split())[:500]
+        _failed(run, message + "\n" + "".join(traceback.format_exception_only(type(err), err))[-2000:])
+        say(f"{cell.path}: failed ({message[:200]})")
+        return "failed"
+    final = result["final"]
+    say(f"{cell.path}: final policy {final['success_count']}/{final['episodes']} ({result['seconds']:.0f} s)")
+    return "done"
+
+
+__all__ = ["CELL_FILE", "FAILED_FILE", "FILES_FILE", "Files", "prepare_datasets", "run_cell", "run_sweep"]

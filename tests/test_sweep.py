@@ -1,0 +1,98 @@
+"""`phirl sweep`: grids checked by field, cells run on Ray and resumed, failures kept apart, a report."""
+
+import json
+import os
+
+import pytest
+
+from phirl_gym.cli import main
+from phirl_gym.errors import ConfigError
+from phirl_gym.sweep import load_grid, run_sweep, write_report
+from phirl_gym.sweep.grid import grid_from_dict
+from phirl_gym.sweep.options import grid_from_options, parse_seeds
+from phirl_gym.sweep.runner import run_cell
+
+TINY = {
+    "env": "pointlift",
+    "timesteps": 600,
+    "episodes": 3,
+    "seeds": [0],
+    "methods": ["phirl", "airl"],
+    "datasets": {"ph": {"preset": "ph", "n_demos": 6, "heldout_demos": 6}},
+    "config": {"eval_every": 300, "checkpoint_every": 0, "algo_kwargs": {"learning_starts": 200}},
+}
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"seeds": []}, "seeds"),
+        ({"timestep": 5}, "timestep"),
+        ({"timesteps": "many"}, "timesteps"),
+        ({"datasets": {}}, "datasets"),
+        ({"datasets": {"x": {"preset": "zz"}}}, "datasets.x.preset"),
+        ({"datasets": {"x": {"n_demos": 5}}}, "datasets.x"),
+        ({"datasets": {"x": {"preset": "ph", "fraction": 2.0}}}, "datasets.x.fraction"),
+        ({"datasets": {"x": {"preset": "ph", "demos": 5}}}, "datasets.x.demos"),
+        ({"config": {"seed": 3}}, "config.seed"),
+        ({"config": {"eval_every": "often"}}, "config.eval_every"),
+        ({"variants": {"v": {"disc_log_pi": "sometimes"}}}, "disc_log_pi"),
+        ({"methods": ["gail"]}, "method"),
+    ],
+)
+def test_bad_grids_are_refused_by_field(change, needle):
+    with pytest.raises(ConfigError, match=needle) as err:
+        grid_from_dict({**TINY, **change}, source="g.toml")
+    assert str(err.value).startswith("g.toml: ") and "\n" not in str(err.value)
+
+
+def test_a_bad_grid_file_is_one_line_naming_the_file(tmp_path, capsys):
+    bad = tmp_path / "g.toml"
+    bad.write_text('timesteps = "x"\n[datasets.ph]\npreset = "ph"\n')
+    assert main(["sweep", str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(bad) in err and "timesteps" in err
+    broken = tmp_path / "broken.toml"
+    broken.write_text("timesteps = = 3")
+    assert main(["sweep", str(broken)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_flags_build_or_override_a_grid(tmp_path):
+    grid = grid_from_options(None, datasets="ph:25,lq:40", methods="phirl", seeds="0-4", timesteps=100)
+    assert set(grid.datasets) == {"ph", "lq"} and grid.datasets["lq"].n_demos == 40
+    assert grid.seeds == [0, 1, 2, 3, 4] and grid.methods == ["phirl"] and grid.timesteps == 100
+    file = tmp_path / "g.json"
+    file.write_text(json.dumps(TINY))
+    assert load_grid(file, {"seeds": [3]}).seeds == [3]
+    assert parse_seeds("1,4") == [1, 4]
+    with pytest.raises(ConfigError, match="--seeds"):
+        parse_seeds("a-b")
+
+
+def die_on_airl(config, run_dir, episodes, files):
+    if config["method"] == "airl":
+        os._exit(1)  # the worker process dies, as on a segfault or an OOM kill
+    return run_cell(config, run_dir, episodes, files)
+
+
+@pytest.mark.slow
+def test_a_sweep_runs_resumes_reports_and_survives_a_dead_worker(tmp_path):
+    grid = grid_from_dict(TINY)
+    out = tmp_path / "sweep"
+    status = run_sweep(grid, out, workers=2, cell_fn=die_on_airl, say=lambda _: None)
+    assert {cell.method: s for cell, s in status.items()} == {"phirl": "done", "airl": "failed"}
+    assert (out / "ph/airl/seed0/failed.json").exists()
+    cell = json.loads((out / "ph/phirl/seed0/cell.json").read_text())
+    assert cell["final"]["episodes"] == 3 and cell["curve"]["timesteps"] == [300, 600]
+    assert cell["alignment"]["demos"] == 6  # the held-out set, every demo annotated
+    report = write_report(grid, out)
+    assert report["groups"]["ph/phirl"]["seeds"] == 1 and report["groups"]["ph/airl"]["failed"] == 1
+    text = (out / "report.md").read_text()
+    assert "ph/phirl" in text and "(+1 failed)" in text and "best-of-run" in text
+    assert (out / "curves_ph.png").read_bytes()[:4] == b"\x89PNG"
+
+    again = run_sweep(grid, out, workers=2, say=lambda _: None)  # the finished cell kept, the failed rerun
+    assert {cell.method: s for cell, s in again.items()} == {"phirl": "skipped", "airl": "done"}
+    pairs = write_report(grid, out)["pairs"]
+    assert set(pairs) == {"ph"} and 0.0 <= pairs["ph"]["success_p"] <= 1.0
