@@ -295,6 +295,37 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_experiment_parsers(sub: Any) -> None:
+    """``phirl sweep`` and ``phirl alignment``."""
+    sweep = sub.add_parser("sweep", help="a grid of runs on Ray (datasets x methods x seeds), one report")
+    sweep.add_argument(
+        "grid", nargs="?", metavar="GRID", help="grid file (.toml or .json); default: built in"
+    )
+    sweep.add_argument("--out", default="runs/sweep", help="sweep folder (finished cells there are reused)")
+    sweep.add_argument("--datasets", metavar="P:N,...", help="presets and demos, e.g. ph:25,mh:60")
+    sweep.add_argument(
+        "--heldout", type=int, default=30, metavar="N", help="held-out demos (with --datasets)"
+    )
+    sweep.add_argument("--methods", metavar="M,...", help="e.g. phirl,airl")
+    sweep.add_argument("--seeds", metavar="S", help="e.g. 0,1,2 or 0-4")
+    sweep.add_argument("--timesteps", type=int, metavar="N", help="env steps per run")
+    sweep.add_argument("--episodes", type=int, metavar="N", help="final-policy evaluation episodes")
+    sweep.add_argument("--config", metavar="JSON", help="RunConfig fields for every cell")
+    sweep.add_argument("--address", help="an existing Ray cluster (default: a local one)")
+    sweep.add_argument("--workers", type=int, metavar="N", help="parallel runs (default: the cores)")
+    sweep.add_argument("--report-only", action="store_true", help="only aggregate the finished cells")
+    sweep.set_defaults(handler=_sweep)
+
+    alignment = sub.add_parser("alignment", help="agreement of a run's learned reward with progress labels")
+    alignment.add_argument("run", metavar="RUN", help="run directory of `phirl train`")
+    alignment.add_argument(
+        "--dataset", required=True, metavar="FILE", help="robomimic .hdf5 (held-out demos)"
+    )
+    alignment.add_argument("--annotations", required=True, metavar="FILE", help="their progress annotations")
+    alignment.add_argument("--out", metavar="FILE.json", help="default: RUN/alignment.json")
+    alignment.set_defaults(handler=_alignment)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every ``phirl`` subcommand."""
     parser = _Parser(prog="phirl", description="PHIRL: progress-shaped adversarial IRL.")
@@ -355,33 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
     annotate.add_argument("--no-progress", action="store_true", help="no progress bar")
     annotate.set_defaults(handler=_annotate)
 
-    sweep = sub.add_parser("sweep", help="a grid of runs on Ray (datasets x methods x seeds), one report")
-    sweep.add_argument(
-        "grid", nargs="?", metavar="GRID", help="grid file (.toml or .json); default: built in"
-    )
-    sweep.add_argument("--out", default="runs/sweep", help="sweep folder (finished cells there are reused)")
-    sweep.add_argument("--datasets", metavar="P:N,...", help="presets and demos, e.g. ph:25,mh:60")
-    sweep.add_argument(
-        "--heldout", type=int, default=30, metavar="N", help="held-out demos (with --datasets)"
-    )
-    sweep.add_argument("--methods", metavar="M,...", help="e.g. phirl,airl")
-    sweep.add_argument("--seeds", metavar="S", help="e.g. 0,1,2 or 0-4")
-    sweep.add_argument("--timesteps", type=int, metavar="N", help="env steps per run")
-    sweep.add_argument("--episodes", type=int, metavar="N", help="final-policy evaluation episodes")
-    sweep.add_argument("--config", metavar="JSON", help="RunConfig fields for every cell")
-    sweep.add_argument("--address", help="an existing Ray cluster (default: a local one)")
-    sweep.add_argument("--workers", type=int, metavar="N", help="parallel runs (default: the cores)")
-    sweep.add_argument("--report-only", action="store_true", help="only aggregate the finished cells")
-    sweep.set_defaults(handler=_sweep)
-
-    alignment = sub.add_parser("alignment", help="agreement of a run's learned reward with progress labels")
-    alignment.add_argument("run", metavar="RUN", help="run directory of `phirl train`")
-    alignment.add_argument(
-        "--dataset", required=True, metavar="FILE", help="robomimic .hdf5 (held-out demos)"
-    )
-    alignment.add_argument("--annotations", required=True, metavar="FILE", help="their progress annotations")
-    alignment.add_argument("--out", metavar="FILE.json", help="default: RUN/alignment.json")
-    alignment.set_defaults(handler=_alignment)
+    _add_experiment_parsers(sub)
 
     inspect = sub.add_parser("inspect", help="summarise a dataset or an annotation file/folder")
     inspect.add_argument("file", metavar="FILE", help=".hdf5 dataset, annotation .json or annotation folder")

@@ -75,10 +75,12 @@ class TrainerConfig:
     """Soft labels for the discriminator: targets become 1 - eps/2 (demos) and eps/2 (policy)."""
     demos_per_step: int = 8
     """Annotated demos sampled (without replacement) for each shaping step."""
-    w_r: float = 1.0
-    """Weight of eq. 5, positive progress -> positive reward. 0 switches it off."""
-    w_rr: float = 1.0
-    """Weight of eq. 6, more progress -> more reward (segment pairs of one demo)."""
+    w_r: float = 0.0
+    """Weight of eq. 5, positive progress -> positive reward. 0 (the default) switches it off: fitted to
+    segment returns of ``g``, eq. 5 and 6 make ``g`` follow progress *rate* and cost stability
+    (docs/experiments.md); :meth:`paper` turns them on."""
+    w_rr: float = 0.0
+    """Weight of eq. 6, more progress -> more reward (segment pairs of one demo); off by default, as eq. 5."""
     w_phi: float = 1.0
     """Weight of eq. 7, high progress -> high potential (boundary pairs of one demo)."""
     w_rank: float = 1.0
@@ -118,6 +120,19 @@ class TrainerConfig:
     def core_fields(cls) -> tuple[str, ...]:
         """Names of the fields the Rust core reads, in declaration order."""
         return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("core", True))
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> TrainerConfig:
+        """The paper's reading: all four progress losses at weight 1, eq. 7 within demos, target ``g``."""
+        literal = {
+            "w_r": 1.0,
+            "w_rr": 1.0,
+            "w_phi": 1.0,
+            "w_rank": 1.0,
+            "phi_pairs": "demo",
+            "shape_target": "g",
+        }
+        return cls(**{**literal, **overrides})
 
     @classmethod
     def airl(cls, **overrides: Any) -> TrainerConfig:

@@ -163,7 +163,7 @@ class RunConfig:
     in is kept (``f = g + γh(s') − h(s)`` on the last step too) instead of zeroed. With
     ``terminate_on_success`` (the envs here end episodes no other way), ending at success then keeps the
     progress reached instead of paying back ``h``; the demos' ends are not terminal either."""
-    terminate_on_success: bool = False
+    terminate_on_success: bool = True
     """End training episodes at the first success, as the demonstrations end (their last transition is
     then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes."""
     online_every: int | None = None
@@ -210,6 +210,10 @@ class RunConfig:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:
             raise ConfigError("method phirl needs progress annotations (--annotations)")
+        if self.hold_success and self.terminate_on_success:
+            raise ConfigError(
+                "hold_success: episodes that end at success hold no state; set terminate_on_success false"
+            )
         if self.method == "airl" and resolved.online_every:
             raise ConfigError("online_every: the online step annotates for PHIRL's shaping; AIRL has none")
 

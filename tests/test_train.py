@@ -55,6 +55,7 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"online_every": -1}, "online_every"),
         ({"online_rollouts": 0}, "online_rollouts"),
         ({"method": "airl", "online_every": 100}, "online_every"),
+        ({"hold_success": True}, "hold_success"),
     ],
 )
 def test_invalid_run_configs_are_refused_by_name(fields, word):
