@@ -19,7 +19,7 @@ TINY = {
     "seeds": [0],
     "methods": ["phirl", "airl"],
     "datasets": {"ph": {"preset": "ph", "n_demos": 6, "heldout_demos": 6}},
-    "config": {"eval_every": 300, "checkpoint_every": 0, "algo_kwargs": {"learning_starts": 200}},
+    "config": {"eval_every": 300, "checkpoint_every": 300, "algo_kwargs": {"learning_starts": 200}},
 }
 
 
@@ -86,6 +86,7 @@ def test_a_sweep_runs_resumes_reports_and_survives_a_dead_worker(tmp_path):
     cell = json.loads((out / "ph/phirl/seed0/cell.json").read_text())
     assert cell["final"]["episodes"] == 3 and cell["curve"]["timesteps"] == [300, 600]
     assert cell["alignment"]["demos"] == 6  # the held-out set, every demo annotated
+    assert not list((out / "ph/phirl/seed0").glob("checkpoint*"))  # a finished cell keeps no checkpoint
     report = write_report(grid, out)
     assert report["groups"]["ph/phirl"]["seeds"] == 1 and report["groups"]["ph/airl"]["failed"] == 1
     text = (out / "report.md").read_text()

@@ -175,3 +175,11 @@ def test_alignment_scores_a_run_on_held_out_demos(tiny_data, tmp_path):
         and -1.0 <= result["potential_rho"] <= 1.0
     )
     assert main(["alignment", str(tmp_path), "--dataset", str(data), "--annotations", str(ann)]) == 2
+
+
+def test_the_paper_reading_stays_available_beside_the_measured_defaults():
+    default, paper = TrainerConfig(), TrainerConfig.paper(hidden=(8,))
+    assert (default.w_r, default.w_rr, default.w_phi, default.w_rank) == (0.0, 0.0, 1.0, 1.0)
+    assert (paper.w_r, paper.w_rr, paper.w_phi, paper.w_rank) == (1.0, 1.0, 1.0, 1.0)
+    assert (paper.phi_pairs, paper.shape_target, paper.hidden) == ("demo", "g", (8,))
+    assert RunConfig().terminate_on_success and not RunConfig().hold_success

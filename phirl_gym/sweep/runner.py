@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import time
 import traceback
 from collections.abc import Callable
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from phirl_gym.checkpoints import POINTER
 from phirl_gym.data import write_atomic
 from phirl_gym.sweep.grid import Cell, DatasetSpec, Grid
 
@@ -104,7 +106,15 @@ def run_cell(config: dict[str, Any], run_dir: str, episodes: int, files: Files) 
     if files.heldout_dataset and files.heldout_annotations:
         result["alignment"] = run_alignment(run, files.heldout_dataset, files.heldout_annotations)
     write_atomic(run / CELL_FILE, json.dumps(result, indent=2))
+    remove_checkpoints(run)
     return result
+
+
+def remove_checkpoints(run: Path) -> None:
+    """Delete a finished cell's checkpoint (~100 MB with SAC's replay buffer; cell.json marks it done)."""
+    (run / POINTER).unlink(missing_ok=True)
+    for folder in run.glob("checkpoint-*"):
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _failed(run: Path, message: str) -> None:
@@ -197,4 +207,13 @@ def _collect(ray: Any, ref: Any, run: Path, cell: Cell, say: Callable[[str], Non
     return "done"
 
 
-__all__ = ["CELL_FILE", "FAILED_FILE", "FILES_FILE", "Files", "prepare_datasets", "run_cell", "run_sweep"]
+__all__ = [
+    "CELL_FILE",
+    "FAILED_FILE",
+    "FILES_FILE",
+    "Files",
+    "prepare_datasets",
+    "remove_checkpoints",
+    "run_cell",
+    "run_sweep",
+]
