@@ -70,14 +70,13 @@ def test_flags_build_or_override_a_grid(tmp_path):
         parse_seeds("a-b")
 
 
-def die_on_airl(config, run_dir, episodes, files):
-    if config["method"] == "airl":
-        os._exit(1)  # the worker process dies, as on a segfault or an OOM kill
-    return run_cell(config, run_dir, episodes, files)
-
-
 @pytest.mark.slow
 def test_a_sweep_runs_resumes_reports_and_survives_a_dead_worker(tmp_path):
+    def die_on_airl(config, run_dir, episodes, files):  # nested: Ray ships it by value to its workers
+        if config["method"] == "airl":
+            os._exit(1)  # the worker process dies, as on a segfault or an OOM kill
+        return run_cell(config, run_dir, episodes, files)
+
     grid = grid_from_dict(TINY)
     out = tmp_path / "sweep"
     status = run_sweep(grid, out, workers=2, cell_fn=die_on_airl, say=lambda _: None)
