@@ -237,42 +237,46 @@ fn loss_r(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_retu
     loss
 }
 
+/// `mean BCE(σ(κ(signal_a − signal_b)), value_a − value_b)` over the ordered pairs `(a, b)`, `n` of them;
+/// adds `weight ×` its gradient with respect to `values` to `grad`. Eq. 6 and 7 are this on different pairs.
+fn pair_loss(
+    ordered: impl Iterator<Item = (usize, usize)>,
+    n: usize,
+    (signal, values): (&[f32], &[f32]),
+    (kappa, weight): (f32, f32),
+    grad: &mut [f32],
+) -> f64 {
+    let mut loss = 0.0;
+    for (a, b) in ordered {
+        let target = sigmoid(kappa * (signal[a] - signal[b]));
+        let x = values[a] - values[b];
+        loss += bce_with_logits(target, x) / n as f64;
+        let d_x = weight * (sigmoid(x) - target) / n as f32;
+        grad[a] += d_x;
+        grad[b] -= d_x;
+    }
+    loss
+}
+
 /// Eq. 6, `mean BCE(σ(κ(Δp̂_i − Δp̂_j)), G_i − G_j)` over segment pairs i < j of one demo; adds
 /// `weight ×` its gradient with respect to the segment returns to `d_returns`.
 fn loss_rr(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_returns: &mut [f32]) -> f64 {
     let n: usize = packed.spans.iter().map(|s| s.segments.len() * (s.segments.len() - 1) / 2).sum();
-    let (gains, mut loss) = (&packed.gains, 0.0);
-    for (i, j) in packed.spans.iter().flat_map(|s| pairs(&s.segments)) {
-        let target = sigmoid(kappa * (gains[i] - gains[j]));
-        let x = returns[i] - returns[j];
-        loss += bce_with_logits(target, x) / n as f64;
-        let d_x = weight * (sigmoid(x) - target) / n as f32;
-        d_returns[i] += d_x;
-        d_returns[j] -= d_x;
-    }
-    loss
+    let ordered = packed.spans.iter().flat_map(|s| pairs(&s.segments));
+    pair_loss(ordered, n, (&packed.gains, returns), (kappa, weight), d_returns)
 }
 
 /// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo (or, with
 /// `PhiPairs::All`, of every demo of the step); adds `weight ×` its gradient with respect to the boundary
 /// potentials to `d_h`.
-fn loss_phi(packed: &PackedDemos, h: &Array1<f32>, config: &TrainerConfig, d_h: &mut Array1<f32>) -> f64 {
-    let (kappa, weight) = (config.progress_scale, config.w_phi);
+fn loss_phi(packed: &PackedDemos, h: &[f32], config: &TrainerConfig, d_h: &mut [f32]) -> f64 {
     let spans: Vec<Range<usize>> = match config.phi_pairs {
         PhiPairs::Demo => packed.spans.iter().map(|s| s.boundaries.clone()).collect(),
         PhiPairs::All => std::iter::once(0..packed.levels.len()).collect(),
     };
     let n: usize = spans.iter().map(|s| s.len() * (s.len() - 1) / 2).sum();
-    let (levels, mut loss) = (&packed.levels, 0.0);
-    for (i, j) in spans.iter().flat_map(pairs) {
-        let target = sigmoid(kappa * (levels[j] - levels[i]));
-        let x = h[j] - h[i];
-        loss += bce_with_logits(target, x) / n as f64;
-        let d_x = weight * (sigmoid(x) - target) / n as f32;
-        d_h[j] += d_x;
-        d_h[i] -= d_x;
-    }
-    loss
+    let ordered = spans.iter().flat_map(pairs).map(|(i, j)| (j, i));
+    pair_loss(ordered, n, (&packed.levels, h), (config.progress_scale, config.w_phi), d_h)
 }
 
 /// Eq. 8, `mean_{failed d} max(0, G(d) − min_{successful d'} G(d') + margin)`, 0 unless the step holds
@@ -329,7 +333,7 @@ pub fn shaping_loss(
     let mut losses = ShapingLosses {
         r: loss_r(&packed, &returns, kappa, config.w_r, &mut d_returns),
         rr: loss_rr(&packed, &returns, kappa, config.w_rr, &mut d_returns),
-        phi: loss_phi(&packed, &h, config, &mut d_h),
+        phi: loss_phi(&packed, h.as_slice().expect("fresh output"), config, d_h.as_slice_mut().expect("fresh")),
         rank: loss_rank(&packed, &returns, config, &mut d_returns),
         total: 0.0,
     };
