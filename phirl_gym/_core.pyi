@@ -172,6 +172,12 @@ class Trainer:
         By default a random sample of ``demos_per_step`` demos. Returns ``loss_r``, ``loss_rr``,
         ``loss_phi``, ``loss_rank`` (unweighted) and ``loss_shape`` (weighted sum), before the step.
         """
+    def warm_up(self, n_steps: int) -> dict[str, float]:
+        """Fit the net to progress alone before training; mean losses.
+
+        The normaliser first absorbs every demo's annotated span (when ``normalize_obs``), then
+        ``n_steps`` shaping steps run.
+        """
     def discriminator_gradients(
         self, expert: Transitions, policy: Transitions
     ) -> tuple[dict[str, float], dict[str, _F32]]:

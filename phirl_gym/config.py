@@ -64,6 +64,10 @@ class TrainerConfig:
     """Adam epsilon."""
     weight_decay: float = 0.0
     """L2 weight decay added to the gradient (torch.optim.Adam semantics)."""
+    disc_trains_potential: bool = True
+    """Whether the discriminator's gradient reaches the potential ``h``. False: ``h`` is trained by the
+    progress shaping alone (eq. 7 and any target-``f`` term), so ``f = g + γh' − h`` is AIRL's ``g`` plus
+    a potential-based shaping learned from progress; the discriminator fits ``g`` only."""
     n_disc: int = 1
     """Discriminator steps per round."""
     n_shape: int = 1
@@ -99,6 +103,11 @@ class TrainerConfig:
     """What the segment returns of eq. 5, 6 and 8 sum: ``g`` (the reward term alone, the paper's reading of
     the equations) or ``f`` (AIRL's per-step reward ``g + γh' − h`` without ``log π``, as Algorithm 1 line
     8 aligns the discriminator's reward with progress)."""
+    shape_form: str = "bce"
+    """The form of eq. 5 and 7: ``bce`` (the paper's: BCE against ``σ(κ·progress)``, which fits the values
+    to the scale ``κ`` sets) or ``corr`` (``1 − ρ``, Pearson's correlation of the segment returns with
+    progress gained and of the boundary potentials with progress, each pooled over the step's demos: free
+    of scale, so the discriminator keeps its own; ``phi_pairs`` does not apply)."""
     backend: str = field(default="rust", metadata=PYTHON_ONLY)
     """Which implementation runs the trainer: ``"rust"`` (the core) or ``"torch"``."""
     device: str = field(default="cpu", metadata=PYTHON_ONLY)
@@ -131,6 +140,7 @@ class TrainerConfig:
             "w_rank": 1.0,
             "phi_pairs": "demo",
             "shape_target": "g",
+            "shape_form": "bce",
         }
         return cls(**{**literal, **overrides})
 

@@ -83,6 +83,7 @@ _LOWEST = {
     "eval_episodes": 1,
     "online_every": 0,
     "online_rollouts": 1,
+    "shape_warmup": 0,
     "checkpoint_every": 0,
     "torch_threads": 1,
 }
@@ -166,6 +167,9 @@ class RunConfig:
     terminate_on_success: bool = True
     """End training episodes at the first success, as the demonstrations end (their last transition is
     then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes."""
+    shape_warmup: int = 0
+    """PHIRL: shaping steps on the annotated demos before training starts (their states first set the
+    observation normaliser), so the policy's first rewards already follow progress; 0: none."""
     online_every: int | None = None
     """PHIRL's optional online step (Algorithm 1, line 10): every this many env steps the policy plays
     ``online_rollouts`` episodes in a separate env, simulated annotators label them from the env's oracle
@@ -214,6 +218,8 @@ class RunConfig:
             raise ConfigError(
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
+        if self.method == "airl" and self.shape_warmup:
+            raise ConfigError("shape_warmup: the warm-up fits PHIRL's progress shaping; AIRL has none")
         if self.method == "airl" and resolved.online_every:
             raise ConfigError("online_every: the online step annotates for PHIRL's shaping; AIRL has none")
 

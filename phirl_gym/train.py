@@ -141,6 +141,8 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     else:
         trainer = Trainer.load(checkpoint.trainer_path)
     trainer.add_annotated_demos(demos.annotated)
+    if checkpoint is None and config.shape_warmup > 0:
+        trainer.warm_up(config.shape_warmup)
     keep = config.keep_terminal_potential
     env = PHIRLVecReward(make_env(config), trainer, reward=config.reward, keep_terminal_potential=keep)
     phirl = make_phirl_callback(config, trainer, demos.expert)

@@ -126,6 +126,14 @@ class Trainer(abc.ABC):
         """One Adam step of the weighted shaping loss (default: ``demos_per_step`` sampled demos)."""
 
     @abc.abstractmethod
+    def warm_up(self, n_steps: int) -> dict[str, float]:
+        """Fit the net to progress alone before training; mean losses.
+
+        The normaliser first absorbs every demo's annotated span (when ``normalize_obs``), then
+        ``n_steps`` shaping steps run.
+        """
+
+    @abc.abstractmethod
     def discriminator_gradients(
         self, expert: _core.Transitions, policy: _core.Transitions
     ) -> tuple[dict[str, float], dict[str, _F32]]:

@@ -444,6 +444,12 @@ impl Trainer {
         Ok(metrics)
     }
 
+    fn warm_up(&mut self, py: Python<'_>, n_steps: i64) -> PyResult<Metrics> {
+        let n_steps = non_negative(n_steps, "n_steps")?;
+        let trainer = &mut self.inner;
+        py.detach(|| trainer.warm_up(n_steps)).py()
+    }
+
     fn discriminator_gradients<'py>(
         &self,
         py: Python<'py>,

@@ -8,6 +8,9 @@
 //!   (`phi_pairs` "demo") or of the whole step (`phi_pairs` "all");
 //! - `loss_rank = mean_{failed d} max(0, G(d) − min_{successful d'} G(d') + margin)`, 0 unless the step
 //!   holds both failed and successful demos (success: final progress ≥ threshold).
+//!
+//! With `shape_form` "corr", eq. 5 is `1 − ρ(G_k, Δp̂_k)` and eq. 7 `1 − ρ(h_k, p̂_k)`, Pearson's ρ pooled
+//! over the step's segments and boundaries: free of `κ` and of the scale of the values.
 
 use std::ops::Range;
 
@@ -16,7 +19,7 @@ use ndarray::{concatenate, s, Array1, Array2, ArrayView2, Axis};
 use crate::airl::{bce_with_logits, sigmoid};
 use crate::error::Result;
 use crate::reward::{check_finite, NetParams, RewardNet};
-use crate::trainer::{PhiPairs, ShapeTarget, TrainerConfig};
+use crate::trainer::{PhiPairs, ShapeForm, ShapeTarget, TrainerConfig};
 use crate::{shape_err, value_err};
 
 /// An annotated demo, validated once when handed to the core.
@@ -219,14 +222,42 @@ impl<'a> PackedDemos<'a> {
     }
 }
 
+/// Added to both variances of [`corr_loss`], so that values with no spread keep a finite gradient.
+pub const CORR_EPS: f64 = 1e-6;
+
+/// `1 − ρ(values, signal)`, Pearson's correlation over all entries, with `CORR_EPS` added to both
+/// variances; adds `weight ×` its gradient with respect to `values` to `grad`. 0 (no gradient) when
+/// there are fewer than two entries or `signal` has no spread.
+fn corr_loss(signal: &[f32], values: &[f32], weight: f32, grad: &mut [f32]) -> f64 {
+    let n = values.len() as f64;
+    let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / n;
+    let (ms, mv) = (mean(signal), mean(values));
+    let ds: Vec<f64> = signal.iter().map(|&x| x as f64 - ms).collect();
+    let dv: Vec<f64> = values.iter().map(|&x| x as f64 - mv).collect();
+    let spread = |d: &[f64]| d.iter().map(|x| x * x).sum::<f64>() / n;
+    if values.len() < 2 || spread(&ds) == 0.0 {
+        return 0.0;
+    }
+    let (ss, sv) = ((spread(&ds) + CORR_EPS).sqrt(), (spread(&dv) + CORR_EPS).sqrt());
+    let rho = ds.iter().zip(&dv).map(|(a, b)| a * b).sum::<f64>() / (n * ss * sv);
+    for (k, g) in grad.iter_mut().enumerate() {
+        *g -= weight * ((ds[k] / ss - rho * dv[k] / sv) / (n * sv)) as f32;
+    }
+    1.0 - rho
+}
+
 /// Index pairs `(i, j)`, `i < j`, of a range.
 fn pairs(range: &Range<usize>) -> impl Iterator<Item = (usize, usize)> + '_ {
     range.clone().flat_map(move |i| (i + 1..range.end).map(move |j| (i, j)))
 }
 
-/// Eq. 5, `mean_k BCE(σ(κΔp̂_k), G_k)` over every segment; adds `weight ×` its gradient with respect to
-/// the segment returns to `d_returns`.
-fn loss_r(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_returns: &mut [f32]) -> f64 {
+/// Eq. 5, `mean_k BCE(σ(κΔp̂_k), G_k)` over every segment (or `1 − ρ(G_k, Δp̂_k)`); adds `w_r ×` its
+/// gradient with respect to the segment returns to `d_returns`.
+fn loss_r(packed: &PackedDemos, returns: &[f32], config: &TrainerConfig, d_returns: &mut [f32]) -> f64 {
+    let (kappa, weight) = (config.progress_scale, config.w_r);
+    if config.shape_form == ShapeForm::Corr {
+        return corr_loss(&packed.gains, returns, weight, d_returns);
+    }
     let n = returns.len();
     let mut loss = 0.0;
     for (k, (&gain, &x)) in packed.gains.iter().zip(returns).enumerate() {
@@ -267,9 +298,12 @@ fn loss_rr(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_ret
 }
 
 /// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo (or, with
-/// `PhiPairs::All`, of every demo of the step); adds `weight ×` its gradient with respect to the boundary
-/// potentials to `d_h`.
+/// `PhiPairs::All`, of every demo of the step; or `1 − ρ(h_k, p̂_k)` over every boundary of the step); adds
+/// `w_phi ×` its gradient with respect to the boundary potentials to `d_h`.
 fn loss_phi(packed: &PackedDemos, h: &[f32], config: &TrainerConfig, d_h: &mut [f32]) -> f64 {
+    if config.shape_form == ShapeForm::Corr {
+        return corr_loss(&packed.levels, h, config.w_phi, d_h);
+    }
     let spans: Vec<Range<usize>> = match config.phi_pairs {
         PhiPairs::Demo => packed.spans.iter().map(|s| s.boundaries.clone()).collect(),
         PhiPairs::All => std::iter::once(0..packed.levels.len()).collect(),
@@ -329,10 +363,9 @@ pub fn shaping_loss(
     }
     let mut d_returns = vec![0.0f32; returns.len()];
     let mut d_h = Array1::<f32>::zeros(h.len());
-    let kappa = config.progress_scale;
     let mut losses = ShapingLosses {
-        r: loss_r(&packed, &returns, kappa, config.w_r, &mut d_returns),
-        rr: loss_rr(&packed, &returns, kappa, config.w_rr, &mut d_returns),
+        r: loss_r(&packed, &returns, config, &mut d_returns),
+        rr: loss_rr(&packed, &returns, config.progress_scale, config.w_rr, &mut d_returns),
         phi: loss_phi(&packed, h.as_slice().expect("fresh output"), config, d_h.as_slice_mut().expect("fresh")),
         rank: loss_rank(&packed, &returns, config, &mut d_returns),
         total: 0.0,
@@ -392,8 +425,13 @@ mod tests {
             [0.0, 0.0, 0.0, 1.0],
             [0.7, 1.3, 0.4, 2.0],
         ] {
-            for (target, pairs) in [(ShapeTarget::G, PhiPairs::Demo), (ShapeTarget::F, PhiPairs::All)] {
-                let p = TrainerConfig { shape_target: target, phi_pairs: pairs, ..params(w) };
+            for (target, pairs, form) in [
+                (ShapeTarget::G, PhiPairs::Demo, ShapeForm::Bce),
+                (ShapeTarget::F, PhiPairs::All, ShapeForm::Bce),
+                (ShapeTarget::F, PhiPairs::Demo, ShapeForm::Corr),
+                (ShapeTarget::G, PhiPairs::Demo, ShapeForm::Corr),
+            ] {
+                let p = TrainerConfig { shape_target: target, phi_pairs: pairs, shape_form: form, ..params(w) };
                 assert_gradients_match_finite_differences(&mut net, |net, grads| {
                     shaping_loss(net, &refs, &p, grads).expect("valid").total
                 });
@@ -472,6 +510,27 @@ mod tests {
         let optimum = 10.0 * 0.4 / 4.0;
         assert!(loss_at(optimum) < loss_at(optimum + 0.1));
         assert!(loss_at(optimum) < loss_at(optimum - 0.1));
+    }
+
+    #[test]
+    fn corr_loss_is_one_minus_pearson_and_ignores_scale_and_offset() {
+        let signal = [0.0, 0.1, 0.4, 0.2, 0.9];
+        let values = [1.0, 2.5, 2.0, 7.0, 30.0];
+        let mut grad = [0.0; 5];
+        let loss = corr_loss(&signal, &values, 1.0, &mut grad);
+        let (n, ms, mv) = (5.0, 0.32, 8.5);
+        let cov: f64 = signal.iter().zip(&values).map(|(&s, &v)| (s as f64 - ms) * (v as f64 - mv)).sum::<f64>() / n;
+        let var = |x: &[f32], m: f64| x.iter().map(|&a| (a as f64 - m).powi(2)).sum::<f64>() / n;
+        let rho = cov / ((var(&signal, ms) + CORR_EPS).sqrt() * (var(&values, mv) + CORR_EPS).sqrt());
+        assert!((loss - (1.0 - rho)).abs() < 1e-9, "{loss} vs {}", 1.0 - rho);
+        let scaled: Vec<f32> = values.iter().map(|v| 100.0 * v - 3.0).collect();
+        let mut unused = [0.0; 5];
+        assert!((corr_loss(&signal, &scaled, 1.0, &mut unused) - loss).abs() < 1e-6);
+        let aligned: Vec<f32> = signal.iter().map(|s| 4.0 * s + 1.0).collect();
+        assert!(corr_loss(&signal, &aligned, 1.0, &mut unused) < 1e-4);
+        let mut none = [0.0; 5];
+        assert_eq!(corr_loss(&[0.5; 5], &values, 1.0, &mut none), 0.0);
+        assert_eq!(none, [0.0; 5], "no spread in the signal: no gradient");
     }
 
     #[test]

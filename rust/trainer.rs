@@ -31,6 +31,9 @@ pub struct TrainerConfig {
     pub adam_betas: (f32, f32),
     pub adam_eps: f32,
     pub weight_decay: f32,
+    /// Files written before this field existed trained `h` with the discriminator: they load so.
+    #[serde(default = "yes")]
+    pub disc_trains_potential: bool,
     pub n_disc: usize,
     pub n_shape: usize,
     pub disc_batch_size: usize,
@@ -49,6 +52,30 @@ pub struct TrainerConfig {
     /// Files written before this field existed shaped segment sums of `g`: they load so.
     #[serde(default = "ShapeTarget::reward_only")]
     pub shape_target: ShapeTarget,
+    /// Files written before this field existed used the BCE forms: they load so.
+    #[serde(default = "ShapeForm::paper")]
+    pub shape_form: ShapeForm,
+}
+
+/// The form of eq. 5 and 7 (`TrainerConfig.shape_form`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShapeForm {
+    /// BCE against `σ(κ·progress)`: fits values on the scale `κ` sets.
+    Bce,
+    /// `1 − ρ`, Pearson's correlation pooled over the step: only the order and proportions count, not
+    /// the scale, so the discriminator keeps its own.
+    Corr,
+}
+
+impl ShapeForm {
+    fn paper() -> Self {
+        ShapeForm::Bce
+    }
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// What the segment returns of eq. 5, 6 and 8 sum (`TrainerConfig.shape_target`).
@@ -261,6 +288,9 @@ impl Trainer {
         self.check_batches(expert, policy)?;
         let mut grads = self.net.params.zeros_like();
         let metrics = discriminator_loss(&self.net, expert, policy, self.config.label_smoothing, Some(&mut grads))?;
+        if !self.config.disc_trains_potential {
+            grads.potential.fill(0.0);
+        }
         Ok((metrics, grads))
     }
 
@@ -331,6 +361,30 @@ impl Trainer {
         }
     }
 
+    /// Fits the net to progress alone before training: the normaliser absorbs the annotated span of every
+    /// demo (when `normalize_obs`), then `n_steps` shaping steps run. Returns the mean of each loss.
+    pub fn warm_up(&mut self, n_steps: usize) -> Result<Metrics> {
+        if self.n_annotated() == 0 {
+            return Err(value_err!("warm-up needs annotated demos: none were added"));
+        }
+        if self.config.normalize_obs {
+            let spans: Vec<_> = self
+                .demos
+                .iter()
+                .chain(&self.online)
+                .map(|d| d.states.slice(ndarray::s![d.boundaries[0]..=d.boundaries[d.n_segments()], ..]))
+                .collect();
+            let all = concatenate(Axis(0), &spans).map_err(|e| crate::shape_err!("{e}"))?;
+            self.net.norm.update(&all.view());
+        }
+        let mut metrics = Metrics::new();
+        for _ in 0..n_steps {
+            let l = self.shaping_step(None)?;
+            add_shaping_metrics(&mut metrics, &l, 1.0 / n_steps as f64);
+        }
+        Ok(metrics)
+    }
+
     /// `n_disc` discriminator steps on minibatches, then `n_shape` shaping steps (when any shaping weight
     /// is non-zero). Returns the mean of every metric over the steps.
     pub fn train_round(&mut self, expert: &Batch, policy: &Batch) -> Result<Metrics> {
@@ -389,6 +443,7 @@ pub mod tests {
             adam_betas: (0.9, 0.999),
             adam_eps: 1e-8,
             weight_decay: 0.0,
+            disc_trains_potential: true,
             n_disc: 2,
             n_shape: 2,
             disc_batch_size: 8,
@@ -403,6 +458,7 @@ pub mod tests {
             rank_margin: 0.0,
             phi_pairs: PhiPairs::Demo,
             shape_target: ShapeTarget::G,
+            shape_form: ShapeForm::Bce,
         }
     }
 
@@ -468,6 +524,9 @@ pub mod tests {
             ("normalize_obs", json!(1), "normalize_obs"),
             ("hidden", json!([16, "x"]), "hidden[1]"),
             ("adam_betas", json!([0.9]), "adam_betas"),
+            ("shape_form", json!("rank"), "shape_form"),
+            ("phi_pairs", json!("some"), "phi_pairs"),
+            ("disc_trains_potential", json!("no"), "disc_trains_potential"),
         ] {
             let message = config_error(&config_json_with(field, value));
             assert!(message.contains(&format!("field '{named}'")), "{message}");
@@ -506,6 +565,36 @@ pub mod tests {
         }
         let last = t.shaping_gradients(&all).expect("ok").0.total;
         assert!(last < 0.7 * first, "{first} -> {last}");
+    }
+
+    #[test]
+    fn warm_up_absorbs_the_demos_into_the_normaliser_and_lowers_the_shaping_loss() {
+        let mut t = trainer_with_demos(5);
+        let before = t.shaping_gradients(&[0, 1]).expect("ok").0.total;
+        let m = t.warm_up(40).expect("ok");
+        assert!(m["loss_shape"].is_finite());
+        assert!(t.net.norm.count > 0.0, "the normaliser saw the demos");
+        let after = t.shaping_gradients(&[0, 1]).expect("ok").0.total;
+        assert!(after < before, "{after} >= {before}");
+        assert_eq!(t.n_rounds, 0, "a warm-up is not a round");
+        let mut empty = Trainer::new(3, test_config(), None).expect("valid");
+        assert!(empty.warm_up(1).is_err());
+    }
+
+    #[test]
+    fn a_discriminator_that_does_not_train_the_potential_leaves_h_to_the_shaping() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut t = trainer_with_demos(4);
+        t.config.disc_trains_potential = false;
+        let (e, p) = (random_batch(20, 3, &mut rng), random_batch(16, 3, &mut rng));
+        let (_, grads) = t.discriminator_gradients(&e, &p).expect("ok");
+        assert_eq!(grads.potential, t.net.params.potential.zeros_like());
+        assert_ne!(grads.reward, t.net.params.reward.zeros_like());
+        let h_before = t.net.params.potential.clone();
+        t.discriminator_step(&e, &p).expect("ok");
+        assert_eq!(t.net.params.potential, h_before);
+        t.shaping_step(None).expect("ok");
+        assert_ne!(t.net.params.potential, h_before, "the shaping still trains h");
     }
 
     #[test]

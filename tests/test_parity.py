@@ -308,14 +308,18 @@ def test_discriminator_loss_and_gradients(dim, hidden, label_smoothing, tmp_path
 
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS[:2], ids=NET_IDS[:2])
-@pytest.mark.parametrize("normalize_obs", [True, False])
-def test_discriminator_steps(dim, hidden, normalize_obs, tmp_path):
+@pytest.mark.parametrize(("normalize_obs", "trains_h"), [(True, True), (False, True), (True, False)])
+def test_discriminator_steps(dim, hidden, normalize_obs, trains_h, tmp_path):
     """Two steps from a fresh trainer: normaliser merge from count 0 and from count > 0, Adam t = 1, 2."""
-    cfg = config(hidden, normalize_obs=normalize_obs)
+    cfg = config(hidden, normalize_obs=normalize_obs, disc_trains_potential=trains_h)
     rust, twin, rng = synced_pair(dim, cfg, warm_up=False, tmp_dir=tmp_path)
     for step, (n_e, n_p) in enumerate([(40, 31), (64, 64)]):
         expert = random_transitions(rng, n_e, dim, shift=0.5 + step)
         policy = random_transitions(rng, n_p, dim)
+        for trainer in (rust, twin):
+            _, grads = trainer.discriminator_gradients(expert, policy)
+            h_grads = [v for k, v in grads.items() if k.startswith("potential.")]
+            assert all(np.any(v != 0) for v in h_grads) == trains_h
         metrics = rust.discriminator_step(expert, policy)
         twin_metrics = twin.discriminator_step(expert, policy)
         assert list(metrics) == list(twin_metrics)
@@ -358,10 +362,15 @@ def with_demos(rust: RustTrainer, twin: TorchTrainer, demos, online=()) -> None:
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS, ids=NET_IDS)
 @pytest.mark.parametrize("case", list(SHAPING_CASES))
-@pytest.mark.parametrize(("phi_pairs", "shape_target"), [("demo", "g"), ("all", "f")])
-def test_shaping_losses_and_gradients(dim, hidden, case, phi_pairs, shape_target, tmp_path):
+@pytest.mark.parametrize(
+    ("phi_pairs", "shape_target", "shape_form"),
+    [("demo", "g", "bce"), ("all", "f", "bce"), ("demo", "f", "corr")],
+)
+def test_shaping_losses_and_gradients(dim, hidden, case, phi_pairs, shape_target, shape_form, tmp_path):
     spec, indices = SHAPING_CASES[case]
-    cfg = config(hidden, phi_pairs=phi_pairs, shape_target=shape_target)
+    if shape_form == "corr" and case == "single-segment":
+        pytest.skip("two segments correlate perfectly (ρ = ±1): the gradient of 1 − ρ is rounding noise")
+    cfg = config(hidden, phi_pairs=phi_pairs, shape_target=shape_target, shape_form=shape_form)
     rust, twin, rng = synced_pair(dim, cfg, warm_up=True, tmp_dir=tmp_path)
     demos = make_demos(rng, dim, spec)
     with_demos(rust, twin, demos)
@@ -381,7 +390,11 @@ def test_shaping_losses_and_gradients(dim, hidden, case, phi_pairs, shape_target
     # their scale, not against the (possibly small) difference.
     return_scale = float(np.max(np.abs(demo_returns(rust, [demos[i] for i in indices]))))
     for key in ("loss_r", "loss_rr", "loss_phi", "loss_shape"):
-        assert_close(metrics[key], twin_metrics[key], key)
+        if shape_form == "corr" and key != "loss_rr":  # 1 − ρ lies in [0, 2]: near 0, judge it absolutely
+            gap = abs(metrics[key] - twin_metrics[key])
+            assert gap <= 1e-5, f"{key}: rust {metrics[key]} torch {twin_metrics[key]}"
+        else:
+            assert_close(metrics[key], twin_metrics[key], key)
     assert abs(metrics["loss_rank"] - twin_metrics["loss_rank"]) <= RTOL * max(return_scale, 1.0), (
         f"loss_rank: rust {metrics['loss_rank']!r} torch {twin_metrics['loss_rank']!r}"
     )
@@ -414,6 +427,25 @@ def test_shaping_steps(dim, hidden, tmp_path):
         assert_same_state(rust, twin, f"after shaping step {step}", stepped="shape_adam")
     np.testing.assert_array_equal(rust.state_dict()["obs_mean"], mean_before)
     np.testing.assert_array_equal(twin.state_dict()["obs_mean"], mean_before)
+
+
+def test_warm_up_sets_the_normaliser_from_the_demos_then_shapes(tmp_path):
+    """The warm-up: normaliser update with every demo's annotated span, then sampled shaping steps."""
+    dim, hidden = 7, (16, 8)
+    rust, twin, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
+    with_demos(rust, twin, make_demos(rng, dim, MIXED_DEMOS))
+    mean_before = rust.state_dict()["obs_mean"].copy()
+    metrics, twin_metrics = rust.warm_up(3), twin.warm_up(3)
+    assert list(metrics) == list(twin_metrics)
+    for key in twin_metrics:
+        assert_close(metrics[key], twin_metrics[key], key, atol_rel=1e-5)
+    assert not np.allclose(rust.state_dict()["obs_mean"], mean_before)
+    assert_same_state(rust, twin, "after the warm-up", stepped="shape_adam")
+    for trainer in (rust, twin):
+        with pytest.raises(ConfigError, match="n_steps"):
+            trainer.warm_up(-1)
+        with pytest.raises(InvalidValueError, match="annotated demos"):
+            type(trainer)(dim, config(hidden)).warm_up(1)
 
 
 @pytest.mark.parametrize("only", ["w_r", "w_rr", "w_phi", "w_rank"])
@@ -768,6 +800,8 @@ def test_config_fields_are_all_exercised():
         "w_r",
         "phi_pairs",  # both values: test_shaping_losses_and_gradients
         "shape_target",  # both values: test_shaping_losses_and_gradients
+        "shape_form",  # both values: test_shaping_losses_and_gradients
+        "disc_trains_potential",  # both values: test_discriminator_steps
     }
     assert allowed <= set(core), f"not core fields: {sorted(allowed - set(core))}"
     assert same <= allowed, f"parity config leaves these at their defaults: {sorted(same - allowed)}"

@@ -96,3 +96,35 @@ def test_a_sweep_runs_resumes_reports_and_survives_a_dead_worker(tmp_path):
     assert {cell.method: s for cell, s in again.items()} == {"phirl": "skipped", "airl": "done"}
     pairs = write_report(grid, out)["pairs"]
     assert set(pairs) == {"ph"} and 0.0 <= pairs["ph"]["success_p"] <= 1.0
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_every_finished_cell_and_a_rerun_continues(tmp_path):
+    release = tmp_path / "release"
+
+    def quick_or_stuck(config, run_dir, episodes, files):  # nested: Ray ships it by value
+        import json as json_
+        import time
+        from pathlib import Path
+
+        if config["method"] == "airl" and not release.exists():
+            time.sleep(600)  # still running when the user presses Ctrl-C
+        result = {"final": {"success_count": 1, "episodes": 1}, "seconds": 0.0}
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        (Path(run_dir) / "cell.json").write_text(json_.dumps(result))
+        return result
+
+    def press_ctrl_c_after_a_cell(line):
+        lines.append(line)
+        if "final policy" in line:
+            raise KeyboardInterrupt
+
+    grid = grid_from_dict({**TINY, "datasets": {"ph": {"preset": "ph", "n_demos": 3}}})
+    out, lines = tmp_path / "s", []
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(grid, out, workers=2, cell_fn=quick_or_stuck, say=press_ctrl_c_after_a_cell)
+    assert "interrupted" in lines[-1] and (out / "ph/phirl/seed0/cell.json").exists()
+    assert not (out / "ph/airl/seed0/cell.json").exists()
+    release.touch()
+    again = run_sweep(grid, out, workers=2, cell_fn=quick_or_stuck, say=lambda _: None)
+    assert {cell.method: s for cell, s in again.items()} == {"phirl": "skipped", "airl": "done"}

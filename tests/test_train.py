@@ -56,6 +56,8 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"online_rollouts": 0}, "online_rollouts"),
         ({"method": "airl", "online_every": 100}, "online_every"),
         ({"hold_success": True}, "hold_success"),
+        ({"shape_warmup": -1}, "shape_warmup"),
+        ({"method": "airl", "shape_warmup": 10}, "shape_warmup"),
     ],
 )
 def test_invalid_run_configs_are_refused_by_name(fields, word):
@@ -183,3 +185,11 @@ def test_the_paper_reading_stays_available_beside_the_measured_defaults():
     assert (paper.w_r, paper.w_rr, paper.w_phi, paper.w_rank) == (1.0, 1.0, 1.0, 1.0)
     assert (paper.phi_pairs, paper.shape_target, paper.hidden) == ("demo", "g", (8,))
     assert RunConfig().terminate_on_success and not RunConfig().hold_success
+
+
+def test_the_warm_up_shapes_the_fresh_trainer_before_any_round(tiny_data, tmp_path):
+    from phirl_gym.train import _build, resolve
+
+    for steps in (0, 25):
+        run = _build(resolve(tiny_run(tiny_data, shape_warmup=steps)), tmp_path, checkpoint=None)
+        assert run.trainer.adam_steps == (0, steps) and run.trainer.n_rounds == 0

@@ -55,6 +55,8 @@ class StepDemos:
     """``(S,)`` demo of each segment."""
     r_target: torch.Tensor
     """``(S,)`` eq. 5 target of each segment."""
+    segment_gains: torch.Tensor
+    """``(S,)`` ``Δp̂`` of each segment (eq. 5, ``shape_form`` "corr")."""
     seg_pairs: tuple[torch.Tensor, torch.Tensor]
     """``(P,)`` and ``(P,)``: segments ``i < j`` of one demo."""
     rr_target: torch.Tensor
@@ -160,6 +162,7 @@ class DemoBank:
         self._span_states = self._g_states
         self._targets = {key: empty for key in ("r", "rr", "phi")}
         self._levels = empty  # p̂ at every boundary
+        self._gains = empty  # Δp̂ of every segment
 
     def __len__(self) -> int:
         return int(self._data.numel() + self._online.numel())
@@ -217,6 +220,17 @@ class DemoBank:
         self._span_states = torch.cat([self._span_states, self._to_device(packed.span_rows)])
         self._boundary_states = torch.cat([self._boundary_states, self._to_device(packed.boundary_rows)])
         self._levels = torch.cat([self._levels, self._to_device(packed.p_hat)])
+        self._gains = torch.cat([self._gains, self._to_device(packed.dp)])
+
+    @property
+    def all_span_states(self) -> torch.Tensor:
+        """Raw states of every demo's annotated span: dataset demos first, then online ones.
+
+        The order in which the core's warm-up feeds its normaliser.
+        """
+        position = torch.cat([self._data, self._online])
+        rows, _ = ragged_arange(self._start["span"][position], self._count["span"][position])
+        return self._span_states[self._dev(rows)]
 
     def _to_device(self, arrays: list[np.ndarray]) -> torch.Tensor:
         return torch.from_numpy(np.concatenate(arrays)).to(self.device, self.dtype)
@@ -242,6 +256,7 @@ class DemoBank:
             row_segment=self._dev(row_segment),
             segment_demo=self._dev(segment_demo),
             r_target=self._targets["r"][self._dev(segs)],
+            segment_gains=self._gains[self._dev(segs)],
             seg_pairs=pairs["spairs"],
             rr_target=self._targets["rr"][self._dev(part["spairs"][0])],
             boundary_states=self._boundary_states[self._dev(part["bnds"][0])],

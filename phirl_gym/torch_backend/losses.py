@@ -10,6 +10,8 @@ The same definitions as ``rust/airl.rs`` and ``rust/shaping.rs`` (which derive t
   over segment pairs of one demo (eq. 6), ``loss_phi = mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)`` over
   boundary pairs of one demo (eq. 7), and ``loss_rank = mean_failed max(0, G(d) − min_successful G(d') +
   margin)`` (eq. 8, 0 unless the step holds both kinds). Pairs never mix demos; terms pool over the step.
+* with ``shape_form`` "corr", eq. 5 is ``1 − ρ(G_k, Δp̂_k)`` and eq. 7 ``1 − ρ(h_k, p̂_k)``: Pearson's ρ
+  pooled over the step (variances plus ``CORR_EPS``).
 """
 
 from __future__ import annotations
@@ -44,7 +46,11 @@ class DiscriminatorLoss(NamedTuple):
 
 
 def discriminator_loss(
-    net: TorchRewardNet, expert: TransitionTensors, policy: TransitionTensors, label_smoothing: float
+    net: TorchRewardNet,
+    expert: TransitionTensors,
+    policy: TransitionTensors,
+    label_smoothing: float,
+    train_potential: bool = True,
 ) -> DiscriminatorLoss:
     """The AIRL discriminator loss of ``net`` on demonstration (label 1) and policy (label 0) transitions.
 
@@ -53,12 +59,14 @@ def discriminator_loss(
         expert: Demonstration transitions.
         policy: Policy transitions.
         label_smoothing: ``ε``: targets ``1 - ε/2`` and ``ε/2``.
+        train_potential: False: no gradient reaches ``h`` (``TrainerConfig.disc_trains_potential``).
 
     Returns:
         The loss and the counts of correctly classified transitions.
     """
     both = TransitionTensors.cat(expert, policy)
-    logits = net.shaped(both.obs, both.next_obs, both.terminated) - both.log_pi.to(net.dtype)
+    f = net.shaped(both.obs, both.next_obs, both.terminated, potential_grad=train_potential)
+    logits = f - both.log_pi.to(net.dtype)
     logit_e, logit_p = logits[: len(expert)], logits[len(expert) :]
     half = 0.5 * label_smoothing
     loss_e = soft_bce_with_logits(torch.full_like(logit_e, 1.0 - half), logit_e).mean()
@@ -69,6 +77,19 @@ def discriminator_loss(
         correct_policy=(logit_p < 0).sum(),
         logits=logits.detach(),
     )
+
+
+#: Added to both variances of :func:`corr_loss` (the core's ``CORR_EPS``).
+CORR_EPS = 1e-6
+
+
+def corr_loss(values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+    """``1 − ρ(values, signal)``, Pearson's correlation; 0 with fewer than two entries or a flat signal."""
+    if values.numel() < 2 or bool(torch.all(signal == signal[0])):
+        return values.new_zeros(())
+    dv, ds = values - values.mean(), (signal - signal.mean()).to(values.dtype)
+    spread_v, spread_s = (dv.square().mean() + CORR_EPS).sqrt(), (ds.square().mean() + CORR_EPS).sqrt()
+    return 1.0 - (dv * ds).mean() / (spread_v * spread_s)
 
 
 def reward_loss(returns: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -147,9 +168,12 @@ def shaping_losses(net: TorchRewardNet, step: StepDemos, config: TrainerConfig) 
     returns = per_step.new_zeros(step.n_segments).index_add(0, step.row_segment, per_step)
     potentials = net.h(net.normalize(step.boundary_states))
     demo_returns = returns.new_zeros(step.n_demos).index_add(0, step.segment_demo, returns)
-    r = reward_loss(returns, step.r_target)
+    corr = config.shape_form == "corr"
+    r = corr_loss(returns, step.segment_gains) if corr else reward_loss(returns, step.r_target)
     rr = reward_pairs_loss(returns, step.seg_pairs, step.rr_target)
-    if config.phi_pairs == "all":  # every pair of the step's boundaries, across demos
+    if corr:
+        phi = corr_loss(potentials, step.boundary_levels)
+    elif config.phi_pairs == "all":  # every pair of the step's boundaries, across demos
         i, j = torch.triu_indices(len(potentials), len(potentials), 1, device=potentials.device)
         levels = step.boundary_levels
         target = torch.sigmoid(config.progress_scale * (levels[j] - levels[i]))
@@ -162,8 +186,10 @@ def shaping_losses(net: TorchRewardNet, step: StepDemos, config: TrainerConfig) 
 
 
 __all__ = [
+    "CORR_EPS",
     "DiscriminatorLoss",
     "ShapingLosses",
+    "corr_loss",
     "discriminator_loss",
     "potential_pairs_loss",
     "rank_loss",

@@ -87,13 +87,16 @@ class TorchRewardNet(nn.Module):
         """Potential MLP on normalised observations: ``(N, obs_dim)`` -> ``(N,)``."""
         return self.potential(obs_hat).squeeze(-1)
 
-    def shaped(self, obs: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
+    def shaped(
+        self, obs: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor, potential_grad: bool = True
+    ) -> torch.Tensor:
         """``f`` of raw transitions, ``h`` in one pass over ``s`` and ``s'``.
 
         Args:
             obs: States ``(N, obs_dim)``.
             next_obs: Next states ``(N, obs_dim)``.
             terminated: ``(N,)`` 0/1 true terminations (time-limit truncation is not termination).
+            potential_grad: False: ``h`` enters as a constant (no gradient reaches its parameters).
 
         Returns:
             ``f`` of every transition, shape ``(N,)``.
@@ -101,6 +104,8 @@ class TorchRewardNet(nn.Module):
         n = obs.shape[0]
         obs_hat = self.normalize(obs)
         potentials = self.h(torch.cat([obs_hat, self.normalize(next_obs)]))
+        if not potential_grad:
+            potentials = potentials.detach()
         not_done = 1.0 - terminated.to(self.dtype)
         return self.g(obs_hat) + self.gamma * not_done * potentials[n:] - potentials[:n]
 

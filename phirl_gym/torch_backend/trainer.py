@@ -214,7 +214,8 @@ class TorchTrainer:
     def _discriminator(
         self, expert: TransitionTensors, policy: TransitionTensors
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        out = discriminator_loss(self.net, expert, policy, self._config.label_smoothing)
+        c = self._config
+        out = discriminator_loss(self.net, expert, policy, c.label_smoothing, c.disc_trains_potential)
         metrics = {
             "disc_loss": out.loss.detach().double(),
             "disc_acc_expert": out.correct_expert.double() / len(expert),
@@ -260,6 +261,24 @@ class TorchTrainer:
         if not np.isfinite(total):
             raise InvalidValueError(f"shaping loss contains a non-finite value ({total}) at flat index 0")
         return losses
+
+    def warm_up(self, n_steps: int) -> dict[str, float]:
+        """Fit the net to progress alone before training (see :meth:`phirl_gym.Trainer.warm_up`).
+
+        Raises:
+            ConfigError: A negative ``n_steps``.
+            InvalidValueError: No annotated demos.
+        """
+        if n_steps < 0:
+            raise ConfigError(f"n_steps must be non-negative, got {n_steps}")
+        if self.n_annotated == 0:
+            raise InvalidValueError("warm-up needs annotated demos: none were added")
+        if self._config.normalize_obs:
+            self.net.update_normalizer(self._demos.all_span_states)
+        totals: dict[str, torch.Tensor | float] = {}
+        for _ in range(n_steps):
+            _accumulate(totals, self.shaping_step(), n_steps)
+        return _floats(totals)
 
     # ------------------------------------------------------------------------------------------ round
 
