@@ -65,7 +65,7 @@ def run(value: float | None, seed: int, timesteps: int, terminate: bool) -> dict
 
 
 def main() -> None:
-    """Run the seeds and write ``constant_reward.json`` (or ``env_reward.json``)."""
+    """Run the seeds and write ``constant_reward.json`` or ``env_reward.json`` (``_no_termination``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reward", default="-1", help="a constant, or 'env' for the env's dense reward")
     parser.add_argument("--seeds", default="0,1")
@@ -82,7 +82,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"reward": args.reward, "terminate_on_success": terminate, "timesteps": args.timesteps}
     result["runs"] = runs
-    name = "env_reward" if value is None else "constant_reward"
+    name = ("env_reward" if value is None else "constant_reward") + ("" if terminate else "_no_termination")
     write_atomic(args.out / f"{name}.json", json.dumps(result, indent=2))
 
 

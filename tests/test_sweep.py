@@ -128,3 +128,15 @@ def test_ctrl_c_keeps_every_finished_cell_and_a_rerun_continues(tmp_path):
     release.touch()
     again = run_sweep(grid, out, workers=2, cell_fn=quick_or_stuck, say=lambda _: None)
     assert {cell.method: s for cell, s in again.items()} == {"phirl": "skipped", "airl": "done"}
+
+
+def test_seed_statistics_of_a_curve_that_rises_drops_and_recovers():
+    from phirl_gym.sweep.report import _seed_stats
+
+    final = {"success_rate": 1.0, "success_count": 3, "episodes": 3, "env_reward_mean": 1.0}
+    curve = {"timesteps": [1, 2, 3, 4, 5, 6], "success_rate": [0.0, 0.9, 0.2, 1.0, 0.8, 1.0]}
+    stats = _seed_stats({"final": final, "curve": curve})
+    assert stats["steps_to_solved"] == 2 and stats["held_after_solved"] == pytest.approx(0.78)
+    assert stats["stable"] and stats["best_of_run"] == 1.0
+    never = _seed_stats({"final": final, "curve": {"timesteps": [1, 2], "success_rate": [0.1, 0.5]}})
+    assert never["steps_to_solved"] is None and never["held_after_solved"] is None and not never["stable"]

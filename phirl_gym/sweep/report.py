@@ -3,7 +3,8 @@
 Per group (one dataset, variant and method, every seed): the **final policy's** success over the
 evaluation episodes (mean over seeds with a 95% t-interval), its env reward, the seeds whose every
 evaluation in the last third of training reached 0.8 ("stable"), the steps to the first evaluation at
-or above 0.8 success, the reward's alignment with progress on the held-out set, and, labelled as such,
+or above 0.8 success, the mean success of the evaluations from that one on ("held": 1 for a run that
+never drops again), the reward's alignment with progress on the held-out set, and, labelled as such,
 the best evaluation during training (best-of-run). Per PHIRL/AIRL pair: Welch's t-test over the seeds'
 final success rates and the two-proportion z-test over their pooled episodes.
 """
@@ -41,7 +42,7 @@ def _seed_stats(result: dict[str, Any]) -> dict[str, Any]:
     steps = np.asarray(result["curve"]["timesteps"], float)
     success = np.asarray(result["curve"]["success_rate"], float)
     last_third = success[steps >= steps.max() * 2 / 3] if len(steps) else success
-    reached = steps[success >= SOLVED]
+    solved = np.flatnonzero(success >= SOLVED)
     align = result.get("alignment") or {}
     return {
         "final_success": result["final"]["success_rate"],
@@ -50,7 +51,8 @@ def _seed_stats(result: dict[str, Any]) -> dict[str, Any]:
         "env_reward": result["final"]["env_reward_mean"],
         "best_of_run": float(success.max()) if len(success) else None,
         "stable": bool(len(last_third) and last_third.min() >= SOLVED),
-        "steps_to_solved": float(reached[0]) if len(reached) else None,
+        "steps_to_solved": float(steps[solved[0]]) if len(solved) else None,
+        "held_after_solved": float(success[solved[0] :].mean()) if len(solved) else None,
         "segment_rho": align.get("segment_rho"),
         "potential_rho": align.get("potential_rho"),
         "success_over_failure": align.get("success_over_failure"),
@@ -79,7 +81,10 @@ def _group(seeds: list[dict[str, Any]], failed: int) -> dict[str, Any]:
         "steps_to_solved": _mean(reached),
         "solved_seeds": len(reached),
         "best_of_run": _mean([s["best_of_run"] for s in seeds]),
-        **{k: _mean([s[k] for s in seeds]) for k in ("segment_rho", "potential_rho", "success_over_failure")},
+        **{
+            k: _mean([s[k] for s in seeds])
+            for k in ("held_after_solved", "segment_rho", "potential_rho", "success_over_failure")
+        },
         "per_seed": seeds,
     }
 
@@ -128,9 +133,9 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
 
 def _table(groups: dict[str, Any]) -> list[str]:
     lines = [
-        "| group | seeds | **final success** (95% CI) | env reward | stable seeds | steps to 80% | "
+        "| group | seeds | **final success** (95% CI) | env reward | stable seeds | steps to 80% | held | "
         "segment ρ | potential ρ | S>F | best-of-run (eval max) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, g in groups.items():
         seeds = f"{g['seeds']}" + (f" (+{g['failed']} failed)" if g["failed"] else "")
@@ -140,6 +145,7 @@ def _table(groups: dict[str, Any]) -> list[str]:
         lines.append(
             f"| {name} | {seeds} | **{_fmt(g['final_success'])}** ± {g['final_success_ci95']:.2f} | "
             f"{_fmt(g['env_reward'], '.1f')} | {g['stable_seeds']}/{g['seeds']} | {steps} | "
+            f"{_fmt(g['held_after_solved'])} | "
             f"{_fmt(g['segment_rho'])} | {_fmt(g['potential_rho'])} | {_fmt(g['success_over_failure'])} | "
             f"{_fmt(g['best_of_run'])} |"
         )
@@ -152,7 +158,8 @@ def _markdown(grid: Grid, results: dict[str, Any]) -> str:
         "",
         f"env {grid.env}, {grid.timesteps} env steps per run, seeds {grid.seeds}; the final policy of each "
         f"run is evaluated on {grid.episodes} deterministic episodes. Stable: every evaluation in the last "
-        f"third of training reached {SOLVED}. Segment ρ, potential ρ and S>F (successful demos out-earning "
+        f"third of training reached {SOLVED}. Held: mean success of the evaluations from the first one at "
+        f"{SOLVED} on (1: never dropped again). Segment ρ, potential ρ and S>F (successful demos out-earning "
         "failed ones) are measured on a held-out dataset. Best-of-run is the best evaluation during training "
         "(fewer episodes; for reference only, not the result).",
         "",
