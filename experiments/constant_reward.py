@@ -25,6 +25,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from phirl_gym.data import write_atomic
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.evaluate import evaluate_policy
+from phirl_gym.periodic import EVAL_SEED_OFFSET
 from phirl_gym.settings import DEFAULT_ALGO
 from phirl_gym.wrappers import EndAtSuccess
 
@@ -57,7 +58,8 @@ def run(value: float | None, seed: int, timesteps: int, terminate: bool) -> dict
     curve = []
     for _ in range(timesteps // 1000):
         model.learn(1000, reset_num_timesteps=False)
-        evaluation = evaluate_policy(model, [gym.make(ENV_ID) for _ in range(20)], 20, seed + 10000)
+        envs = [gym.make(ENV_ID) for _ in range(20)]
+        evaluation = evaluate_policy(model, envs, 20, seed + EVAL_SEED_OFFSET)
         curve.append(evaluation["success_rate"])
     final = evaluate_policy(model, gym.make(ENV_ID), episodes=50, seed=0)
     first = next((1000 * (i + 1) for i, s in enumerate(curve) if s >= 0.8), None)

@@ -28,6 +28,9 @@ from phirl_gym.evaluate import evaluate_policy
 from phirl_gym.settings import RunConfig
 from phirl_gym.wrappers import PHIRLVecReward
 
+#: The learning curve's episodes are seeded with the run's seed plus this (apart from training's).
+EVAL_SEED_OFFSET = 10_000
+
 
 def make_eval_env(config: RunConfig) -> gym.Env:
     """A single env of the run's kind and horizon, separate from the training envs."""
@@ -102,7 +105,8 @@ class EvalCurveCallback(_PeriodicCallback):
         return self.history[-1] if self.history else None
 
     def _run(self) -> None:
-        result = evaluate_policy(self.model, self.envs, self.episodes, seed=self.config.seed + 10_000)
+        seed = self.config.seed + EVAL_SEED_OFFSET
+        result = evaluate_policy(self.model, self.envs, self.episodes, seed=seed)
         self.logger.record("phirl/eval_success_rate", result["success_rate"])
         best = max(map(self._score, self.history), default=None)
         row = {

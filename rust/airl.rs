@@ -93,6 +93,7 @@ pub fn discriminator_loss(
     expert: &Batch,
     policy: &Batch,
     label_smoothing: f32,
+    train_potential: bool,
     grads: Option<&mut NetParams>,
 ) -> Result<DiscMetrics> {
     for (name, batch) in [("expert", expert), ("policy", policy)] {
@@ -132,13 +133,15 @@ pub fn discriminator_loss(
     }
 
     if let Some(grads) = grads {
-        let mut d_h = Array1::<f32>::zeros(2 * n);
-        for i in 0..n {
-            d_h[i] = -d_logit[i];
-            d_h[n + i] = gamma * (1.0 - terminated[i]) * d_logit[i];
-        }
         net.params.reward.backward(&g_cache, &d_logit.view(), &mut grads.reward);
-        net.params.potential.backward(&h_cache, &d_h.view(), &mut grads.potential);
+        if train_potential {
+            let mut d_h = Array1::<f32>::zeros(2 * n);
+            for i in 0..n {
+                d_h[i] = -d_logit[i];
+                d_h[n + i] = gamma * (1.0 - terminated[i]) * d_logit[i];
+            }
+            net.params.potential.backward(&h_cache, &d_h.view(), &mut grads.potential);
+        }
     }
     Ok(DiscMetrics { loss, acc_expert: correct_e as f64 / n_e as f64, acc_policy: correct_p as f64 / n_p as f64 })
 }
@@ -158,7 +161,7 @@ mod tests {
         let expert = random_batch(7, 4, &mut rng);
         let policy = random_batch(5, 4, &mut rng);
         assert_gradients_match_finite_differences(&mut net, |net, grads| {
-            discriminator_loss(net, &expert, &policy, 0.2, grads).expect("valid").loss
+            discriminator_loss(net, &expert, &policy, 0.2, true, grads).expect("valid").loss
         });
     }
 
@@ -173,13 +176,13 @@ mod tests {
         expert.log_pi.fill(0.0);
         let mut policy = random_batch(6, 3, &mut rng);
         policy.log_pi.fill(0.0);
-        let m = discriminator_loss(&net, &expert, &policy, 0.0, None).expect("valid");
+        let m = discriminator_loss(&net, &expert, &policy, 0.0, true, None).expect("valid");
         assert!((m.loss - std::f64::consts::LN_2).abs() < 1e-6);
         assert_eq!((m.acc_expert, m.acc_policy), (0.0, 0.0));
         // log π = +1 on policy and −1 on demos: every logit is classified right.
         expert.log_pi.fill(-1.0);
         policy.log_pi.fill(1.0);
-        let m = discriminator_loss(&net, &expert, &policy, 0.0, None).expect("valid");
+        let m = discriminator_loss(&net, &expert, &policy, 0.0, true, None).expect("valid");
         assert_eq!((m.acc_expert, m.acc_policy), (1.0, 1.0));
         assert!((m.loss - (1.0f64 + (-1.0f64).exp()).ln()).abs() < 1e-6);
     }

@@ -79,6 +79,11 @@ impl Demo {
         self.boundaries.len() - 1
     }
 
+    /// The states from the first boundary to the last, both included.
+    pub fn annotated_span(&self) -> ArrayView2<'_, f32> {
+        self.states.slice(s![self.boundaries[0]..=self.boundaries[self.n_segments()], ..])
+    }
+
     pub fn final_progress(&self) -> f32 {
         self.progress[self.progress.len() - 1]
     }
@@ -173,8 +178,7 @@ impl<'a> PackedDemos<'a> {
     /// Normalised input of `h` for `ShapeTarget::F`: every state of each demo's annotated span, the last
     /// included (demo `d`'s step `t` of the `g` rows sits at row `t + d` here).
     fn span_input(&self, net: &RewardNet) -> Result<Array2<f32>> {
-        let views: Vec<ArrayView2<f32>> =
-            self.demos.iter().map(|d| d.states.slice(s![d.boundaries[0]..=d.boundaries[d.n_segments()], ..])).collect();
+        let views: Vec<ArrayView2<f32>> = self.demos.iter().map(|d| d.annotated_span()).collect();
         Ok(net.normalize(&concatenate(Axis(0), &views).map_err(|e| shape_err!("{e}"))?.view()))
     }
 

@@ -287,10 +287,15 @@ impl Trainer {
     pub fn discriminator_gradients(&self, expert: &Batch, policy: &Batch) -> Result<(DiscMetrics, NetParams)> {
         self.check_batches(expert, policy)?;
         let mut grads = self.net.params.zeros_like();
-        let metrics = discriminator_loss(&self.net, expert, policy, self.config.label_smoothing, Some(&mut grads))?;
-        if !self.config.disc_trains_potential {
-            grads.potential.fill(0.0);
-        }
+        let c = &self.config;
+        let metrics = discriminator_loss(
+            &self.net,
+            expert,
+            policy,
+            c.label_smoothing,
+            c.disc_trains_potential,
+            Some(&mut grads),
+        )?;
         Ok((metrics, grads))
     }
 
@@ -368,21 +373,22 @@ impl Trainer {
             return Err(value_err!("warm-up needs annotated demos: none were added"));
         }
         if self.config.normalize_obs {
-            let spans: Vec<_> = self
-                .demos
-                .iter()
-                .chain(&self.online)
-                .map(|d| d.states.slice(ndarray::s![d.boundaries[0]..=d.boundaries[d.n_segments()], ..]))
-                .collect();
+            let spans: Vec<_> = self.demos.iter().chain(&self.online).map(Demo::annotated_span).collect();
             let all = concatenate(Axis(0), &spans).map_err(|e| crate::shape_err!("{e}"))?;
             self.net.norm.update(&all.view());
         }
         let mut metrics = Metrics::new();
-        for _ in 0..n_steps {
-            let l = self.shaping_step(None)?;
-            add_shaping_metrics(&mut metrics, &l, 1.0 / n_steps as f64);
-        }
+        self.shaping_steps(n_steps, &mut metrics)?;
         Ok(metrics)
+    }
+
+    /// `n` sampled shaping steps; adds the mean of each loss to `metrics`.
+    fn shaping_steps(&mut self, n: usize, metrics: &mut Metrics) -> Result<()> {
+        for _ in 0..n {
+            let l = self.shaping_step(None)?;
+            add_shaping_metrics(metrics, &l, 1.0 / n as f64);
+        }
+        Ok(())
     }
 
     /// `n_disc` discriminator steps on minibatches, then `n_shape` shaping steps (when any shaping weight
@@ -401,10 +407,7 @@ impl Trainer {
             add_disc_metrics(&mut metrics, &m, 1.0 / n_disc as f64);
         }
         let n_shape = if shaping { self.config.n_shape } else { 0 };
-        for _ in 0..n_shape {
-            let l = self.shaping_step(None)?;
-            add_shaping_metrics(&mut metrics, &l, 1.0 / n_shape as f64);
-        }
+        self.shaping_steps(n_shape, &mut metrics)?;
         metrics.insert("n_disc_steps", n_disc as f64);
         metrics.insert("n_shape_steps", n_shape as f64);
         self.n_rounds += 1;

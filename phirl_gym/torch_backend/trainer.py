@@ -276,9 +276,13 @@ class TorchTrainer:
         if self._config.normalize_obs:
             self.net.update_normalizer(self._demos.all_span_states)
         totals: dict[str, torch.Tensor | float] = {}
-        for _ in range(n_steps):
-            _accumulate(totals, self.shaping_step(), n_steps)
+        self._shaping_steps(n_steps, totals)
         return _floats(totals)
+
+    def _shaping_steps(self, n: int, totals: dict[str, torch.Tensor | float]) -> None:
+        """``n`` sampled shaping steps; adds the mean of each loss to ``totals``."""
+        for _ in range(n):
+            _accumulate(totals, self.shaping_step(), n)
 
     # ------------------------------------------------------------------------------------------ round
 
@@ -302,8 +306,7 @@ class TorchTrainer:
             p_rows = self.core.sample_minibatch_indices(len(p))
             _accumulate(totals, self._discriminator_step(e.select(e_rows), p.select(p_rows)), config.n_disc)
         n_shape = config.n_shape if shaping else 0
-        for _ in range(n_shape):
-            _accumulate(totals, self.shaping_step(), n_shape)
+        self._shaping_steps(n_shape, totals)
         totals["n_disc_steps"] = float(config.n_disc)
         totals["n_shape_steps"] = float(n_shape)
         self._n_rounds += 1
