@@ -27,15 +27,13 @@ from phirl_gym._core import RewardNet
 from phirl_gym.config import TrainerConfig
 from phirl_gym.data import load_annotations, read_robomimic, write_atomic
 from phirl_gym.errors import ConfigError
+from phirl_gym.wrappers import learned_reward
 
 
 def _demo_terms(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> tuple[Any, Any]:
     """Segment returns and boundary potentials of one demo."""
     span = states[boundaries[0] : boundaries[-1] + 1]
-    if kind == "g":
-        per_step = net.reward(span[:-1])
-    else:
-        per_step = net.shaped(span[:-1], span[1:], np.zeros(len(span) - 1, np.float32))
+    per_step = learned_reward(net, kind, span[:-1], span[1:], np.zeros(len(span) - 1, np.float32))
     edges = boundaries - boundaries[0]
     returns = np.add.reduceat(per_step, edges[:-1]) if len(per_step) else np.zeros(0)
     return returns, net.potential(states[boundaries])

@@ -33,7 +33,7 @@ from phirl_gym.expert import ExpertData
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.settings import LOG_PI_MODES
 from phirl_gym.trainer import Trainer
-from phirl_gym.wrappers import PHIRLVecReward, StepRecord
+from phirl_gym.wrappers import PHIRLVecReward, StepRecord, learned_reward
 
 SAC_ACTION_CLIP = 1.0 - 1e-3
 
@@ -67,6 +67,8 @@ class PHIRLCallback(BaseCallback):
         expert: Demonstration transitions for the discriminator.
         log_pi: The discriminator's ``log π`` term: ``policy`` (AIRL's logit ``f − log π``), ``alpha``
             (``log π`` times SAC's entropy coefficient) or ``none`` (logit ``f``: state-only).
+        log_pi_floor: Lower bound on ``log π`` before it is scaled (``RunConfig.disc_log_pi_floor``);
+            None: unbounded.
         seed: Seed of the callback's demonstration and policy subsampling.
         verbose: SB3 verbosity.
     """
@@ -74,14 +76,20 @@ class PHIRLCallback(BaseCallback):
     algorithm: type[BaseAlgorithm] = BaseAlgorithm
 
     def __init__(
-        self, trainer: Trainer, expert: ExpertData, log_pi: str = "policy", seed: int = 0, verbose: int = 0
+        self,
+        trainer: Trainer,
+        expert: ExpertData,
+        log_pi: str = "policy",
+        seed: int = 0,
+        verbose: int = 0,
+        log_pi_floor: float | None = None,
     ) -> None:
         super().__init__(verbose)
         if len(expert) == 0:
             raise ValueError("PHIRLCallback needs at least one demonstration transition")
         if log_pi not in LOG_PI_MODES:
             raise ValueError(f"log_pi must be one of {LOG_PI_MODES}, got {log_pi!r}")
-        self.trainer, self.expert, self.log_pi = trainer, expert, log_pi
+        self.trainer, self.expert, self.log_pi, self.log_pi_floor = trainer, expert, log_pi, log_pi_floor
         self.rng = np.random.default_rng(seed)
         self.history: list[dict[str, float]] = []
         self.successes: collections.deque[float] = collections.deque(maxlen=100)
@@ -127,6 +135,8 @@ class PHIRLCallback(BaseCallback):
         """The discriminator's input; records ``log π`` and ``g`` of these samples for the round's metrics."""
         self._diagnostics[f"log_pi_{kind}_median"] = float(np.median(log_pi))
         self._diagnostics[f"g_{kind}_mean"] = float(np.mean(self.trainer.reward(obs)))
+        if self.log_pi_floor is not None:
+            log_pi = np.maximum(log_pi, np.float32(self.log_pi_floor))
         return Transitions(obs, next_obs, terminated, (self._log_pi_scale() * log_pi).astype(np.float32))
 
     def _expert_batch(self, n: int) -> Transitions:
@@ -208,8 +218,9 @@ class PPOPHIRLCallback(PHIRLCallback):
         log_pi: str = "policy",
         seed: int = 0,
         verbose: int = 0,
+        log_pi_floor: float | None = None,
     ) -> None:
-        super().__init__(trainer, expert, log_pi, seed, verbose)
+        super().__init__(trainer, expert, log_pi, seed, verbose, log_pi_floor)
         self.normalize_reward = normalize_reward
         self.reward_stats = RunningMeanStd(shape=())
 
@@ -225,7 +236,8 @@ class PPOPHIRLCallback(PHIRLCallback):
         old = np.stack([r.learned_reward for r in records])
         policy = self._transitions(obs, next_obs, terminated, buffer.log_probs.reshape(-1), "policy")
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
-        new = self.trainer.shaped(obs, next_obs, terminated).reshape(old.shape)
+        new = learned_reward(self.trainer, self.venv.reward_kind, obs, next_obs, terminated)
+        new = new.reshape(old.shape)
         if self.normalize_reward:
             self.reward_stats.update(new.reshape(-1))
             new = new / np.sqrt(self.reward_stats.var + 1e-8)
@@ -271,8 +283,9 @@ class SACPHIRLCallback(PHIRLCallback):
         log_pi: str = "policy",
         seed: int = 0,
         verbose: int = 0,
+        log_pi_floor: float | None = None,
     ) -> None:
-        super().__init__(trainer, expert, log_pi, seed, verbose)
+        super().__init__(trainer, expert, log_pi, seed, verbose, log_pi_floor)
         self.update_every, self.policy_window = update_every, policy_window
         self._last_round_step = 0
 

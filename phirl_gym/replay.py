@@ -11,7 +11,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from phirl_gym.expert import ExpertData
-from phirl_gym.wrappers import RewardSource
+from phirl_gym.wrappers import RewardSource, learned_reward
 
 
 class PHIRLReplayBuffer(ReplayBuffer):
@@ -80,10 +80,7 @@ class PHIRLReplayBuffer(ReplayBuffer):
         obs = samples.observations.cpu().numpy()
         next_obs = samples.next_observations.cpu().numpy()
         terminated = samples.dones.cpu().numpy().reshape(-1) * (not self.keep_terminal_potential)
-        if self.reward_kind == "g":
-            rewards = self.reward_source.reward(obs)
-        else:
-            rewards = self.reward_source.shaped(obs, next_obs, terminated)
+        rewards = learned_reward(self.reward_source, self.reward_kind, obs, next_obs, terminated)
         return samples._replace(rewards=torch.as_tensor(rewards.reshape(-1, 1), device=self.device))
 
     def __getstate__(self) -> dict[str, Any]:

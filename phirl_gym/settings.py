@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,9 +18,12 @@ from phirl_gym._typecheck import check_types
 from phirl_gym.config import TrainerConfig
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
+from phirl_gym.wrappers import REWARD_KINDS
 
 #: Trainer defaults per env. PointLift's run eight discriminator and eight shaping steps, both at lr
-#: 3e-4, every 50 env steps; README.md has the measurements behind them.
+#: 3e-4, every 50 env steps; README.md has the measurements behind them. Both envs cap the
+#: discriminator's confidence (label smoothing 0.2) and leave PHIRL's potential ``h`` to progress
+#: (docs/experiments.md, sections 9-11; Lift's are not yet measured).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -28,6 +32,8 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "disc_batch_size": 256,
         "n_disc": 8,
         "n_shape": 8,
+        "label_smoothing": 0.2,
+        "disc_trains_potential": False,
     },
     "lift": {
         "hidden": (256, 256),
@@ -36,6 +42,8 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "disc_batch_size": 256,
         "n_disc": 1,
         "n_shape": 8,
+        "label_smoothing": 0.2,
+        "disc_trains_potential": False,
     },
 }
 #: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
@@ -91,7 +99,7 @@ _CHOICES = {
     "env": tuple(ENV_IDS),
     "method": ("phirl", "airl"),
     "algo": ("sac", "ppo"),
-    "reward": ("f", "g"),
+    "reward": REWARD_KINDS,
     "disc_log_pi": LOG_PI_MODES,
 }
 
@@ -138,8 +146,10 @@ class RunConfig:
     computed at sample time like every other transition."""
     normalize_reward: bool = True
     """PPO: divide relabelled rewards by their running std."""
-    reward: str = "f"
-    """Reward the policy is trained on: ``f`` (AIRL's) or ``g``."""
+    reward: str = "f_neg"
+    """Reward the policy is trained on: ``f`` (AIRL's), ``g``, or ``f_neg``: ``f`` with ``g`` mapped through
+    ``log σ`` (monotone, never positive), so that the ``g`` part never pays the policy for staying near
+    the demos' states instead of ending the episode at success."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: none)."""
     torch_threads: int = 1
@@ -151,10 +161,15 @@ class RunConfig:
     the end."""
     eval_episodes: int | None = None
     """Episodes of each evaluation."""
-    disc_log_pi: str = "policy"
+    disc_log_pi: str = "alpha"
     """The ``log π(a|s)`` term of the discriminator's logit ``f − log π``: ``policy`` (AIRL's), ``alpha``
     (scaled by SAC's entropy coefficient, as max-ent consistency suggests; PPO: as ``policy``) or
     ``none`` (a state-only discriminator, logit ``f``)."""
+    disc_log_pi_floor: float | None = -10.0
+    """Lower bound on ``log π(a|s)`` in the discriminator's logit (the metrics log it unbounded). Once
+    SAC's policy is near-deterministic, the demos' actions get ``log π`` of -100 or less; the logit then
+    separates demos by that term alone, and under label smoothing the discriminator drives ``g`` on the
+    demos far down to offset it. None: unbounded (AIRL's)."""
     hold_success: bool = False
     """Extend each successful demonstration with its final state held until the horizon (an absorbing
     self-loop, as DAC's absorbing state), so the discriminator has seen staying at success: demos stop at
@@ -195,11 +210,16 @@ class RunConfig:
         )
 
     def trainer_config(self) -> TrainerConfig:
-        """The trainer config: env defaults, then overrides, then AIRL's zero shaping weights."""
+        """The trainer config: env defaults, then overrides, then AIRL's own settings.
+
+        AIRL has no shaping, so its shaping weights are 0 and its discriminator always trains ``h``.
+        """
         self._check_choices()
         config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
         if self.method == "airl":
-            config = dataclasses.replace(config, w_r=0.0, w_rr=0.0, w_phi=0.0, w_rank=0.0)
+            config = dataclasses.replace(
+                config, w_r=0.0, w_rr=0.0, w_phi=0.0, w_rank=0.0, disc_trains_potential=True
+            )
         return config
 
     def validate(self) -> None:
@@ -210,6 +230,8 @@ class RunConfig:
             value = getattr(resolved, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+        if self.disc_log_pi_floor is not None and not math.isfinite(self.disc_log_pi_floor):
+            raise ConfigError(f"disc_log_pi_floor must be a finite number, got {self.disc_log_pi_floor!r}")
         if not self.dataset:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:

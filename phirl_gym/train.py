@@ -90,18 +90,12 @@ def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
 
 def make_phirl_callback(config: RunConfig, trainer: Any, expert: ExpertData) -> PHIRLCallback:
     """The PHIRL callback of the run's algorithm."""
+    shared = {"log_pi": config.disc_log_pi, "log_pi_floor": config.disc_log_pi_floor, "seed": config.seed}
     if config.algo == "sac":
         return SACPHIRLCallback(
-            trainer,
-            expert,
-            update_every=config.update_every,
-            policy_window=config.policy_window,
-            log_pi=config.disc_log_pi,
-            seed=config.seed,
+            trainer, expert, update_every=config.update_every, policy_window=config.policy_window, **shared
         )
-    return PPOPHIRLCallback(
-        trainer, expert, normalize_reward=config.normalize_reward, log_pi=config.disc_log_pi, seed=config.seed
-    )
+    return PPOPHIRLCallback(trainer, expert, normalize_reward=config.normalize_reward, **shared)
 
 
 def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> None:

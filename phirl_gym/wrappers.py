@@ -27,7 +27,9 @@ from phirl_gym._core import RewardNet
 from phirl_gym.errors import ShapeError
 from phirl_gym.trainer import Trainer
 
-RewardKind = Literal["f", "g"]
+#: The reward a policy is trained on (``RunConfig.reward``).
+RewardKind = Literal["f", "g", "f_neg"]
+REWARD_KINDS: tuple[RewardKind, ...] = ("f", "g", "f_neg")
 RewardSource = RewardNet | Trainer
 
 
@@ -66,12 +68,19 @@ def check_compatible(source: RewardSource, observation_space: gym.Space, obs_key
 def learned_reward(
     source: RewardSource, kind: RewardKind, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray
 ) -> np.ndarray:
-    """``f(s, a, s')`` (``kind="f"``) or ``g(s)`` (``kind="g"``) for a batch, in one Rust call."""
+    """The policy's reward for a batch (``RunConfig.reward``).
+
+    ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), or ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
+    (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``).
+    """
     if kind == "f":
         return source.shaped(obs, next_obs, terminated)
     if kind == "g":
         return source.reward(obs)
-    raise ValueError(f"reward kind must be 'f' or 'g', got {kind!r}")
+    if kind == "f_neg":
+        g = source.reward(obs)
+        return (source.shaped(obs, next_obs, terminated) - g - np.logaddexp(0.0, -g)).astype(np.float32)
+    raise ValueError(f"reward kind must be one of {REWARD_KINDS}, got {kind!r}")
 
 
 RewardModel = RewardNet | str | os.PathLike[str]
@@ -130,8 +139,8 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         recorded = os.fspath(reward_model) if isinstance(reward_model, os.PathLike) else reward_model
         gym.utils.RecordConstructorArgs.__init__(self, reward_model=recorded, reward=reward)
         gym.Wrapper.__init__(self, env)
-        if reward not in ("f", "g"):
-            raise ValueError(f"reward must be 'f' or 'g', got {reward!r}")
+        if reward not in REWARD_KINDS:
+            raise ValueError(f"reward must be one of {REWARD_KINDS}, got {reward!r}")
         self.reward_net = load_reward_model(reward_model)
         check_compatible(self.reward_net, env.observation_space, _env_obs_keys(env))
         self.reward_kind: RewardKind = reward

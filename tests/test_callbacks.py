@@ -8,7 +8,7 @@ from stable_baselines3.common.env_util import make_vec_env
 import phirl_gym  # noqa: F401
 from phirl_gym import AnnotatedDemo, Trainer, TrainerConfig
 from phirl_gym.callbacks import ExpertData, PHIRLReplayBuffer, PPOPHIRLCallback, SACPHIRLCallback
-from phirl_gym.wrappers import PHIRLVecReward
+from phirl_gym.wrappers import PHIRLVecReward, learned_reward
 
 
 def lift_setup(seed=0):
@@ -121,3 +121,39 @@ def test_metrics_reach_tensorboard(tmp_path):
         "phirl/learned_reward_mean",
         "phirl/env_reward_mean",
     } <= set(tags)
+
+
+def test_the_log_pi_floor_bounds_the_discriminator_input_only():
+    env, trainer, expert = lift_setup(2)
+    model = SAC("MlpPolicy", env, replay_buffer_class=PHIRLReplayBuffer, policy_kwargs={"net_arch": [32]})
+    raw = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100)
+    raw.init_callback(model)
+    unbounded = raw._expert_batch(len(expert)).arrays()[3]
+    floor = float(np.median(unbounded))  # half the demo actions fall below it
+    floored = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100, log_pi_floor=floor)
+    floored.init_callback(model)
+    bounded = floored._expert_batch(len(expert)).arrays()[3]
+    assert np.sort(bounded).tolist() == pytest.approx(np.sort(np.maximum(unbounded, floor)).tolist())
+    assert (unbounded < floor).sum() >= len(expert) // 2 - 1
+    assert floored._diagnostics["log_pi_demo_median"] == pytest.approx(raw._diagnostics["log_pi_demo_median"])
+
+
+@pytest.mark.parametrize("kind", ["g", "f_neg"])
+def test_ppo_relabels_the_rollout_with_the_reward_the_policy_is_trained_on(kind):
+    venv = make_vec_env("phirl_gym/PointLift-v0", n_envs=1, seed=0)
+    obs_dim = venv.observation_space.shape[0]
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(-0.3, 0.3, (64, obs_dim)).astype(np.float32)
+    expert = ExpertData(obs, rng.uniform(-1, 1, (64, 4)), obs, np.zeros(64))
+    trainer = Trainer(obs_dim, TrainerConfig.airl(hidden=(16,), disc_batch_size=32))
+    env = PHIRLVecReward(venv, trainer, reward=kind)
+    seen = []
+    pop = env.pop_records
+    env.pop_records = lambda: seen.append(pop()) or seen[-1]
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0)
+    model.learn(32, callback=PPOPHIRLCallback(trainer, expert, normalize_reward=False))
+    records = seen[-1]
+    o, o2 = np.concatenate([r.obs for r in records]), np.concatenate([r.next_obs for r in records])
+    done = np.concatenate([r.terminated for r in records]).astype(np.float32)
+    expected = learned_reward(trainer, kind, o, o2, done)
+    np.testing.assert_allclose(model.rollout_buffer.rewards.reshape(-1), expected, rtol=1e-5, atol=1e-6)

@@ -58,6 +58,7 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"hold_success": True}, "hold_success"),
         ({"shape_warmup": -1}, "shape_warmup"),
         ({"method": "airl", "shape_warmup": 10}, "shape_warmup"),
+        ({"disc_log_pi_floor": float("nan")}, "disc_log_pi_floor"),
     ],
 )
 def test_invalid_run_configs_are_refused_by_name(fields, word):
@@ -193,3 +194,11 @@ def test_the_warm_up_shapes_the_fresh_trainer_before_any_round(tiny_data, tmp_pa
     for steps in (0, 25):
         run = _build(resolve(tiny_run(tiny_data, shape_warmup=steps)), tmp_path, checkpoint=None)
         assert run.trainer.adam_steps == (0, steps) and run.trainer.n_rounds == 0
+
+
+def test_airl_trains_its_potential_with_the_discriminator_whatever_the_grid_says():
+    shared = {"disc_trains_potential": False, "label_smoothing": 0.2}
+    airl = config(method="airl", trainer=shared).trainer_config()
+    phirl = config(method="phirl", trainer=shared).trainer_config()
+    assert airl.disc_trains_potential and not phirl.disc_trains_potential
+    assert airl.label_smoothing == phirl.label_smoothing == 0.2

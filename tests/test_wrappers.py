@@ -5,7 +5,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import phirl_gym  # noqa: F401
 from phirl_gym import ConfigError, ModelFileError, RewardNet, ShapeError, Trainer, TrainerConfig
-from phirl_gym.wrappers import PHIRLReward, PHIRLVecReward
+from phirl_gym.wrappers import PHIRLReward, PHIRLVecReward, learned_reward
 
 
 def pointlift_net(**kwargs):
@@ -14,7 +14,13 @@ def pointlift_net(**kwargs):
     return env, RewardNet(env.observation_space.shape[0], hidden=(16, 16), obs_keys=keys, **kwargs)
 
 
-@pytest.mark.parametrize("kind", ["f", "g"])
+def expected_reward(net, kind, obs, next_obs, terminated):
+    f = net.shaped(obs, next_obs, terminated)
+    g = net.reward(obs)
+    return {"f": f, "g": g, "f_neg": f - g - np.log1p(np.exp(-g.astype(np.float64)))}[kind]
+
+
+@pytest.mark.parametrize("kind", ["f", "g", "f_neg"])
 def test_gym_wrapper_emits_the_learned_reward_and_keeps_the_env_reward(kind):
     env, net = pointlift_net(seed=3)
     wrapped = PHIRLReward(env, net, reward=kind)
@@ -25,11 +31,8 @@ def test_gym_wrapper_emits_the_learned_reward_and_keeps_the_env_reward(kind):
         action = wrapped.action_space.sample()
         next_obs, reward, terminated, _, info = wrapped.step(action)
         _, env_reward, _, _, _ = raw.step(action)
-        expected = (
-            net.shaped(obs[None], next_obs[None], [terminated])[0]
-            if kind == "f"
-            else net.reward(obs[None])[0]
-        )
+        done = np.array([terminated], np.float32)
+        expected = expected_reward(net, kind, obs[None], next_obs[None], done)[0]
         assert reward == pytest.approx(float(expected), rel=1e-6)
         assert info["env_reward"] == pytest.approx(env_reward)
         obs = next_obs
@@ -181,3 +184,15 @@ def test_env_ids_have_one_definition():
 
     assert operators.ENV_IDS is ENV_IDS and ENV_IDS["pointlift"] == pointlift._ENV_NAME
     assert all(env_id in gym.registry for env_id in ENV_IDS.values())
+
+
+def test_the_never_positive_reward_keeps_the_order_of_g_and_the_potential_part_of_f():
+    env, net = pointlift_net(seed=5)
+    rng = np.random.default_rng(0)
+    obs = np.stack([env.observation_space.sample() for _ in range(64)]).astype(np.float32)
+    next_obs = obs[rng.permutation(64)]
+    done = np.zeros(64, np.float32)
+    g = net.reward(obs)
+    state_part = learned_reward(net, "f_neg", obs, next_obs, done) - (net.shaped(obs, next_obs, done) - g)
+    assert (state_part < 0).all()
+    np.testing.assert_array_equal(np.argsort(state_part), np.argsort(g))
