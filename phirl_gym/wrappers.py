@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import gymnasium as gym
 import numpy as np
@@ -29,7 +29,7 @@ from phirl_gym.trainer import Trainer
 
 #: The reward a policy is trained on (``RunConfig.reward``).
 RewardKind = Literal["f", "g", "f_neg"]
-REWARD_KINDS: tuple[RewardKind, ...] = ("f", "g", "f_neg")
+REWARD_KINDS: tuple[RewardKind, ...] = get_args(RewardKind)
 RewardSource = RewardNet | Trainer
 
 
