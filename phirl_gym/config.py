@@ -68,6 +68,10 @@ class TrainerConfig:
     """Whether the discriminator's gradient reaches the potential ``h``. False: ``h`` is trained by the
     progress shaping alone (eq. 7 and any target-``f`` term), so ``f = g + γh' − h`` is AIRL's ``g`` plus
     a potential-based shaping learned from progress; the discriminator fits ``g`` only."""
+    disc_sees_potential: bool = True
+    """Whether ``γh' − h`` is part of the discriminator's logit. False: the logit is ``g − log π``, so ``g``
+    does not absorb the potential (it would cancel a potential it cannot train), and ``h`` shapes only the
+    policy's reward. Needs ``disc_trains_potential = False``."""
     n_disc: int = 1
     """Discriminator steps per round."""
     n_shape: int = 1

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from phirl_gym import _core
 from phirl_gym._typecheck import check_types
 from phirl_gym.config import TrainerConfig
 from phirl_gym.envs import ENV_IDS
@@ -212,13 +213,19 @@ class RunConfig:
     def trainer_config(self) -> TrainerConfig:
         """The trainer config: env defaults, then overrides, then AIRL's own settings.
 
-        AIRL has no shaping, so its shaping weights are 0 and its discriminator always trains ``h``.
+        AIRL has no shaping, so its shaping weights are 0 and its discriminator always sees and trains ``h``.
         """
         self._check_choices()
         config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
         if self.method == "airl":
             config = dataclasses.replace(
-                config, w_r=0.0, w_rr=0.0, w_phi=0.0, w_rank=0.0, disc_trains_potential=True
+                config,
+                w_r=0.0,
+                w_rr=0.0,
+                w_phi=0.0,
+                w_rank=0.0,
+                disc_trains_potential=True,
+                disc_sees_potential=True,
             )
         return config
 
@@ -230,6 +237,10 @@ class RunConfig:
             value = getattr(resolved, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+        try:  # the core's own checks of the trainer fields (ranges, combinations), before any run starts
+            _core.Trainer(1, self.trainer_config())
+        except ConfigError as err:
+            raise ConfigError(f"trainer: {err}") from None
         if self.disc_log_pi_floor is not None and not math.isfinite(self.disc_log_pi_floor):
             raise ConfigError(f"disc_log_pi_floor must be a finite number, got {self.disc_log_pi_floor!r}")
         if not self.dataset:

@@ -1,5 +1,6 @@
 //! The AIRL discriminator (eq. 2-3): `logit = f(s, a, s') − log π(a|s)`, binary cross-entropy with
-//! label 1 for demonstration transitions and 0 for policy transitions.
+//! label 1 for demonstration transitions and 0 for policy transitions. With the potential left out of
+//! the logit ([`Potential::Absent`]) it is `g(s) − log π(a|s)`.
 
 use ndarray::{concatenate, Array1, Array2, Axis};
 
@@ -86,6 +87,17 @@ pub fn sigmoid(x: f32) -> f32 {
     }
 }
 
+/// How the potential `h` takes part in the discriminator (`disc_sees_potential`, `disc_trains_potential`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Potential {
+    /// In the logit (`f = g + γh' − h`) and trained by it: AIRL's.
+    Trained,
+    /// In the logit, but no gradient reaches it (`h` is trained by progress alone).
+    Fixed,
+    /// Not in the logit (`g − log π`): `h` is a shaping of the policy's reward only.
+    Absent,
+}
+
 /// Discriminator loss `½·mean_demo BCE(1 − ε/2, logit) + ½·mean_policy BCE(ε/2, logit)` (balanced even
 /// when the halves differ in size). Adds its gradient to `grads` when given.
 pub fn discriminator_loss(
@@ -93,7 +105,7 @@ pub fn discriminator_loss(
     expert: &Batch,
     policy: &Batch,
     label_smoothing: f32,
-    train_potential: bool,
+    potential: Potential,
     grads: Option<&mut NetParams>,
 ) -> Result<DiscMetrics> {
     for (name, batch) in [("expert", expert), ("policy", policy)] {
@@ -111,16 +123,17 @@ pub fn discriminator_loss(
     let next_obs = net.normalize(&concatenate![Axis(0), expert.next_obs, policy.next_obs].view());
     let terminated = concatenate![Axis(0), expert.terminated, policy.terminated];
     let log_pi = concatenate![Axis(0), expert.log_pi, policy.log_pi];
-    let h_input = concatenate![Axis(0), obs, next_obs];
 
+    let seen = (potential != Potential::Absent)
+        .then(|| net.params.potential.forward_train(concatenate![Axis(0), obs, next_obs]));
     let (g, g_cache) = net.params.reward.forward_train(obs);
-    let (h, h_cache) = net.params.potential.forward_train(h_input);
     let gamma = net.gamma;
 
     let (mut loss, mut correct_e, mut correct_p) = (0.0f64, 0usize, 0usize);
     let mut d_logit = Array1::<f32>::zeros(n);
     for i in 0..n {
-        let logit = g[i] + gamma * (1.0 - terminated[i]) * h[n + i] - h[i] - log_pi[i];
+        let shaping = seen.as_ref().map_or(0.0, |(h, _)| gamma * (1.0 - terminated[i]) * h[n + i] - h[i]);
+        let logit = g[i] + shaping - log_pi[i];
         let (target, weight) = if i < n_e {
             correct_e += usize::from(logit > 0.0);
             (1.0 - 0.5 * label_smoothing, 0.5 / n_e as f32)
@@ -134,13 +147,13 @@ pub fn discriminator_loss(
 
     if let Some(grads) = grads {
         net.params.reward.backward(&g_cache, &d_logit.view(), &mut grads.reward);
-        if train_potential {
+        if let (Potential::Trained, Some((_, h_cache))) = (potential, &seen) {
             let mut d_h = Array1::<f32>::zeros(2 * n);
             for i in 0..n {
                 d_h[i] = -d_logit[i];
                 d_h[n + i] = gamma * (1.0 - terminated[i]) * d_logit[i];
             }
-            net.params.potential.backward(&h_cache, &d_h.view(), &mut grads.potential);
+            net.params.potential.backward(h_cache, &d_h.view(), &mut grads.potential);
         }
     }
     Ok(DiscMetrics { loss, acc_expert: correct_e as f64 / n_e as f64, acc_policy: correct_p as f64 / n_p as f64 })
@@ -160,9 +173,12 @@ mod tests {
         net.norm.update(&random_batch(20, 4, &mut rng).obs.view());
         let expert = random_batch(7, 4, &mut rng);
         let policy = random_batch(5, 4, &mut rng);
-        assert_gradients_match_finite_differences(&mut net, |net, grads| {
-            discriminator_loss(net, &expert, &policy, 0.2, true, grads).expect("valid").loss
-        });
+        // (With `Fixed`, the loss depends on `h` but no gradient reaches it, by design.)
+        for potential in [Potential::Trained, Potential::Absent] {
+            assert_gradients_match_finite_differences(&mut net, |net, grads| {
+                discriminator_loss(net, &expert, &policy, 0.2, potential, grads).expect("valid").loss
+            });
+        }
     }
 
     #[test]
@@ -176,13 +192,13 @@ mod tests {
         expert.log_pi.fill(0.0);
         let mut policy = random_batch(6, 3, &mut rng);
         policy.log_pi.fill(0.0);
-        let m = discriminator_loss(&net, &expert, &policy, 0.0, true, None).expect("valid");
+        let m = discriminator_loss(&net, &expert, &policy, 0.0, Potential::Trained, None).expect("valid");
         assert!((m.loss - std::f64::consts::LN_2).abs() < 1e-6);
         assert_eq!((m.acc_expert, m.acc_policy), (0.0, 0.0));
         // log π = +1 on policy and −1 on demos: every logit is classified right.
         expert.log_pi.fill(-1.0);
         policy.log_pi.fill(1.0);
-        let m = discriminator_loss(&net, &expert, &policy, 0.0, true, None).expect("valid");
+        let m = discriminator_loss(&net, &expert, &policy, 0.0, Potential::Trained, None).expect("valid");
         assert_eq!((m.acc_expert, m.acc_policy), (1.0, 1.0));
         assert!((m.loss - (1.0f64 + (-1.0f64).exp()).ln()).abs() < 1e-6);
     }

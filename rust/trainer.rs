@@ -8,7 +8,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::airl::{discriminator_loss, Batch, DiscMetrics};
+use crate::airl::{discriminator_loss, Batch, DiscMetrics, Potential};
 use crate::error::Result;
 use crate::nn::Adam;
 use crate::reward::{NetParams, RewardNet};
@@ -34,6 +34,9 @@ pub struct TrainerConfig {
     /// Files written before this field existed trained `h` with the discriminator: they load so.
     #[serde(default = "yes")]
     pub disc_trains_potential: bool,
+    /// Files written before this field existed had `h` in the discriminator's logit: they load so.
+    #[serde(default = "yes")]
+    pub disc_sees_potential: bool,
     pub n_disc: usize,
     pub n_shape: usize,
     pub disc_batch_size: usize,
@@ -175,7 +178,19 @@ impl TrainerConfig {
         if self.demos_per_step == 0 {
             return Err(config_err!("demos_per_step must be at least 1"));
         }
+        if self.disc_trains_potential && !self.disc_sees_potential {
+            return Err(config_err!("disc_trains_potential needs disc_sees_potential (h is not in the logit)"));
+        }
         Ok(())
+    }
+
+    /// How the potential takes part in the discriminator.
+    pub fn disc_potential(&self) -> Potential {
+        match (self.disc_sees_potential, self.disc_trains_potential) {
+            (false, _) => Potential::Absent,
+            (true, false) => Potential::Fixed,
+            (true, true) => Potential::Trained,
+        }
     }
 
     pub fn shaping_enabled(&self) -> bool {
@@ -288,14 +303,8 @@ impl Trainer {
         self.check_batches(expert, policy)?;
         let mut grads = self.net.params.zeros_like();
         let c = &self.config;
-        let metrics = discriminator_loss(
-            &self.net,
-            expert,
-            policy,
-            c.label_smoothing,
-            c.disc_trains_potential,
-            Some(&mut grads),
-        )?;
+        let metrics =
+            discriminator_loss(&self.net, expert, policy, c.label_smoothing, c.disc_potential(), Some(&mut grads))?;
         Ok((metrics, grads))
     }
 
@@ -447,6 +456,7 @@ pub mod tests {
             adam_eps: 1e-8,
             weight_decay: 0.0,
             disc_trains_potential: true,
+            disc_sees_potential: true,
             n_disc: 2,
             n_shape: 2,
             disc_batch_size: 8,
@@ -598,6 +608,30 @@ pub mod tests {
         assert_eq!(t.net.params.potential, h_before);
         t.shaping_step(None).expect("ok");
         assert_ne!(t.net.params.potential, h_before, "the shaping still trains h");
+    }
+
+    #[test]
+    fn a_discriminator_that_does_not_see_the_potential_ignores_h() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let mut t = trainer_with_demos(4);
+        (t.config.disc_trains_potential, t.config.disc_sees_potential) = (false, false);
+        let (e, p) = (random_batch(20, 3, &mut rng), random_batch(16, 3, &mut rng));
+        let (before, grads) = t.discriminator_gradients(&e, &p).expect("ok");
+        assert_eq!(grads.potential, t.net.params.potential.zeros_like());
+        for w in t.net.params.potential.slices_mut() {
+            w.fill(3.0);
+        }
+        assert_eq!(t.discriminator_gradients(&e, &p).expect("ok").0, before, "h does not change the loss");
+        t.config.disc_sees_potential = true;
+        assert_ne!(t.discriminator_gradients(&e, &p).expect("ok").0, before, "h is in the logit again");
+    }
+
+    #[test]
+    fn training_a_potential_the_discriminator_does_not_see_is_refused() {
+        let mut config = test_config();
+        config.disc_sees_potential = false;
+        let message = Trainer::new(3, config, None).expect_err("refused").to_string();
+        assert!(message.contains("disc_trains_potential needs disc_sees_potential"), "{message}");
     }
 
     #[test]

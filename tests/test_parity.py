@@ -308,10 +308,15 @@ def test_discriminator_loss_and_gradients(dim, hidden, label_smoothing, tmp_path
 
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS[:2], ids=NET_IDS[:2])
-@pytest.mark.parametrize(("normalize_obs", "trains_h"), [(True, True), (False, True), (True, False)])
-def test_discriminator_steps(dim, hidden, normalize_obs, trains_h, tmp_path):
+@pytest.mark.parametrize(
+    ("normalize_obs", "trains_h", "sees_h"),
+    [(True, True, True), (False, True, True), (True, False, True), (True, False, False)],
+)
+def test_discriminator_steps(dim, hidden, normalize_obs, trains_h, sees_h, tmp_path):
     """Two steps from a fresh trainer: normaliser merge from count 0 and from count > 0, Adam t = 1, 2."""
-    cfg = config(hidden, normalize_obs=normalize_obs, disc_trains_potential=trains_h)
+    cfg = config(
+        hidden, normalize_obs=normalize_obs, disc_trains_potential=trains_h, disc_sees_potential=sees_h
+    )
     rust, twin, rng = synced_pair(dim, cfg, warm_up=False, tmp_dir=tmp_path)
     for step, (n_e, n_p) in enumerate([(40, 31), (64, 64)]):
         expert = random_transitions(rng, n_e, dim, shift=0.5 + step)
@@ -802,6 +807,7 @@ def test_config_fields_are_all_exercised():
         "shape_target",  # both values: test_shaping_losses_and_gradients
         "shape_form",  # both values: test_shaping_losses_and_gradients
         "disc_trains_potential",  # both values: test_discriminator_steps
+        "disc_sees_potential",  # both values: test_discriminator_steps
     }
     assert allowed <= set(core), f"not core fields: {sorted(allowed - set(core))}"
     assert same <= allowed, f"parity config leaves these at their defaults: {sorted(same - allowed)}"

@@ -38,6 +38,11 @@ TINY = {
         ({"config": {"eval_every": "often"}}, "config.eval_every"),
         ({"variants": {"v": {"disc_log_pi": "sometimes"}}}, "disc_log_pi"),
         ({"methods": ["gail"]}, "method"),
+        ({"config": {"trainer": {"disc_lr": -1.0}}}, "trainer: disc_lr must be a positive number"),
+        (
+            {"variants": {"v": {"trainer": {"disc_sees_potential": False, "disc_trains_potential": True}}}},
+            "disc_trains_potential needs disc_sees_potential",
+        ),
     ],
 )
 def test_bad_grids_are_refused_by_field(change, needle):

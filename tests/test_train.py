@@ -197,8 +197,9 @@ def test_the_warm_up_shapes_the_fresh_trainer_before_any_round(tiny_data, tmp_pa
 
 
 def test_airl_trains_its_potential_with_the_discriminator_whatever_the_grid_says():
-    shared = {"disc_trains_potential": False, "label_smoothing": 0.2}
+    shared = {"disc_trains_potential": False, "disc_sees_potential": False, "label_smoothing": 0.2}
     airl = config(method="airl", trainer=shared).trainer_config()
     phirl = config(method="phirl", trainer=shared).trainer_config()
-    assert airl.disc_trains_potential and not phirl.disc_trains_potential
+    assert airl.disc_trains_potential and airl.disc_sees_potential
+    assert not phirl.disc_trains_potential and not phirl.disc_sees_potential
     assert airl.label_smoothing == phirl.label_smoothing == 0.2

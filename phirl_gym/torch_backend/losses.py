@@ -51,6 +51,7 @@ def discriminator_loss(
     policy: TransitionTensors,
     label_smoothing: float,
     train_potential: bool = True,
+    sees_potential: bool = True,
 ) -> DiscriminatorLoss:
     """The AIRL discriminator loss of ``net`` on demonstration (label 1) and policy (label 0) transitions.
 
@@ -60,12 +61,16 @@ def discriminator_loss(
         policy: Policy transitions.
         label_smoothing: ``ε``: targets ``1 - ε/2`` and ``ε/2``.
         train_potential: False: no gradient reaches ``h`` (``TrainerConfig.disc_trains_potential``).
+        sees_potential: False: the logit is ``g − log π`` (``TrainerConfig.disc_sees_potential``).
 
     Returns:
         The loss and the counts of correctly classified transitions.
     """
     both = TransitionTensors.cat(expert, policy)
-    f = net.shaped(both.obs, both.next_obs, both.terminated, potential_grad=train_potential)
+    if sees_potential:
+        f = net.shaped(both.obs, both.next_obs, both.terminated, potential_grad=train_potential)
+    else:
+        f = net.g(net.normalize(both.obs))
     logits = f - both.log_pi.to(net.dtype)
     logit_e, logit_p = logits[: len(expert)], logits[len(expert) :]
     half = 0.5 * label_smoothing

@@ -215,7 +215,9 @@ class TorchTrainer:
         self, expert: TransitionTensors, policy: TransitionTensors
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         c = self._config
-        out = discriminator_loss(self.net, expert, policy, c.label_smoothing, c.disc_trains_potential)
+        out = discriminator_loss(
+            self.net, expert, policy, c.label_smoothing, c.disc_trains_potential, c.disc_sees_potential
+        )
         metrics = {
             "disc_loss": out.loss.detach().double(),
             "disc_acc_expert": out.correct_expert.double() / len(expert),
