@@ -23,8 +23,8 @@ from phirl_gym.wrappers import REWARD_KINDS
 
 #: Trainer defaults per env. PointLift's run eight discriminator and eight shaping steps, both at lr
 #: 3e-4, every 50 env steps; README.md has the measurements behind them. Both envs cap the
-#: discriminator's confidence (label smoothing 0.2) and leave PHIRL's potential ``h`` to progress
-#: (docs/experiments.md, sections 9-11; Lift's are not yet measured).
+#: discriminator's confidence (label smoothing 0.2) and leave PHIRL's potential ``h`` to progress, out of
+#: the discriminator's logit (docs/experiments.md, sections 9-14; Lift's are not yet measured).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -35,6 +35,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "n_shape": 8,
         "label_smoothing": 0.2,
         "disc_trains_potential": False,
+        "disc_sees_potential": False,
     },
     "lift": {
         "hidden": (256, 256),
@@ -45,6 +46,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "n_shape": 8,
         "label_smoothing": 0.2,
         "disc_trains_potential": False,
+        "disc_sees_potential": False,
     },
 }
 #: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
