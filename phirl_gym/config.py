@@ -70,8 +70,8 @@ class TrainerConfig:
     a potential-based shaping learned from progress; the discriminator fits ``g`` only."""
     disc_sees_potential: bool = True
     """Whether ``γh' − h`` is part of the discriminator's logit. False: the logit is ``g − log π``, so ``g``
-    does not absorb the potential (it would cancel a potential it cannot train), and ``h`` shapes only the
-    policy's reward. Needs ``disc_trains_potential = False``."""
+    does not learn to undo a potential the discriminator cannot train, and ``h`` shapes only the policy's
+    reward. Needs ``disc_trains_potential = False``."""
     n_disc: int = 1
     """Discriminator steps per round."""
     n_shape: int = 1
