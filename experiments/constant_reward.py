@@ -3,12 +3,11 @@
 A constant reward says nothing about the task. It shows what ending training episodes at success does
 by itself: with a constant negative reward, every step costs, and the only way to stop paying is to
 reach success. The env's hand-made dense reward shows how fast SAC can learn the task with a good
-reward. A learned reward held fixed (a run's final
-``reward.safetensors`` used as the run used it: its reward kind, its terminal potential and its demos in
-the replay buffer, but no discriminator or shaping updates) shows whether the reward teaches a fresh
-policy by itself. The same SAC settings, the same evaluation protocol (the
-current policy every ``--eval-every`` steps on 20 episodes of seed + 10000; the final policy on 50
-episodes of seed 0) as a ``phirl sweep`` cell on PointLift.
+reward. A learned reward held fixed (a run's final ``reward.safetensors`` used as the run used it: its
+reward kind, its terminal potential and its demos in the replay buffer, but no discriminator or shaping
+updates) shows whether the reward teaches a fresh policy by itself. The same SAC settings, the same
+evaluation protocol (the current policy every ``--eval-every`` steps on 20 episodes of seed + 10000; the
+final policy on 50 episodes of seed 0) as a ``phirl sweep`` cell on PointLift.
 
     python experiments/constant_reward.py --reward -1 --seeds 0,1,2 --out results/pointlift_control
     python experiments/constant_reward.py --reward env --seeds 0,1,2 --out results/pointlift_control
@@ -100,7 +99,7 @@ def run(
 
 
 def main() -> None:
-    """Run the seeds and write ``constant_reward.json`` or ``env_reward.json`` (``_no_termination``)."""
+    """Run the seeds; write ``constant_reward``, ``env_reward`` or ``fixed_reward`` (``_no_termination``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--reward", default="-1", help="a constant, 'env' for the env's dense reward, or a run directory"
@@ -112,6 +111,11 @@ def main() -> None:
     parser.add_argument("--no-terminate", action="store_true", help="episodes run the whole horizon")
     parser.add_argument("--out", type=Path, default=Path("results/pointlift_control"))
     args = parser.parse_args()
+    if args.reward != "env" and not Path(args.reward).is_dir():
+        try:
+            float(args.reward)
+        except ValueError:
+            parser.error(f"--reward: {args.reward!r} is not a number, 'env' or a run directory")
     terminate = not args.no_terminate
     runs = []
     for seed in (int(s) for s in args.seeds.split(",")):
