@@ -111,7 +111,8 @@ def main() -> None:
     parser.add_argument("--no-terminate", action="store_true", help="episodes run the whole horizon")
     parser.add_argument("--out", type=Path, default=Path("results/pointlift_control"))
     args = parser.parse_args()
-    if args.reward != "env" and not Path(args.reward).is_dir():
+    fixed = Path(args.reward).is_dir()
+    if args.reward != "env" and not fixed:
         try:
             float(args.reward)
         except ValueError:
@@ -125,7 +126,6 @@ def main() -> None:
     result = {"reward": args.reward, "terminate_on_success": terminate, "timesteps": args.timesteps}
     result["eval_every"] = args.eval_every
     result["runs"] = runs
-    fixed = Path(args.reward).is_dir()
     name = "fixed_reward" if fixed else "env_reward" if args.reward == "env" else "constant_reward"
     name += "" if terminate else "_no_termination"
     write_atomic(args.out / f"{name}.json", json.dumps(result, indent=2))

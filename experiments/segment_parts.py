@@ -18,7 +18,7 @@ import numpy as np
 from scipy import stats
 
 from phirl_gym import RewardNet
-from phirl_gym.alignment import _demo_terms
+from phirl_gym.alignment import demo_terms
 from phirl_gym.data import load_annotations, read_robomimic
 
 
@@ -32,7 +32,7 @@ def segment_parts(run: Path, dataset: Path, annotations: Path) -> dict[str, dict
     for name, demo in ann.demos.items():
         states, boundaries = data.demo_states(name, net.obs_keys), np.asarray(demo.boundaries())
         for key in parts:
-            parts[key].extend(_demo_terms(net, kind if key == "total" else key, states, boundaries)[0])
+            parts[key].extend(demo_terms(net, kind if key == "total" else key, states, boundaries)[0])
         gains.extend(np.diff(np.asarray(demo.progress(), np.float64)))
     total, potential = np.asarray(parts["total"]), np.asarray(parts["f"]) - np.asarray(parts["g"])
     split = {"g part": total - potential, "potential part": potential, "segment return": total}

@@ -30,7 +30,7 @@ from phirl_gym.errors import ConfigError
 from phirl_gym.wrappers import learned_reward
 
 
-def _demo_terms(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> tuple[Any, Any]:
+def demo_terms(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> tuple[Any, Any]:
     """Segment returns and boundary potentials of one demo."""
     span = states[boundaries[0] : boundaries[-1] + 1]
     per_step = learned_reward(net, kind, span[:-1], span[1:], np.zeros(len(span) - 1, np.float32))
@@ -58,7 +58,7 @@ def alignment(
     for name, ann in annotations.demos.items():
         states = dataset.demo_states(name, keys)
         boundaries, progress = np.asarray(ann.boundaries()), np.asarray(ann.progress(), np.float64)
-        returns, h = _demo_terms(net, kind, states, boundaries)
+        returns, h = demo_terms(net, kind, states, boundaries)
         seg_returns.extend(returns)
         gains.extend(np.diff(progress))
         potentials.extend(h)
@@ -116,4 +116,4 @@ def run_alignment(
     return result
 
 
-__all__ = ["alignment", "run_alignment"]
+__all__ = ["alignment", "demo_terms", "run_alignment"]
