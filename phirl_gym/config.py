@@ -81,6 +81,10 @@ class TrainerConfig:
     (without replacement; the whole set when it is smaller or when this is 0)."""
     label_smoothing: float = 0.0
     """Soft labels for the discriminator: targets become 1 - eps/2 (demos) and eps/2 (policy)."""
+    grad_penalty: float = 0.0
+    """Weight of a zero-centred gradient penalty on the discriminator (as in DAC): ``λ·mean ‖∇ logit‖²``
+    over the batch's demo and policy rows, the gradient of the part of the logit the discriminator trains
+    taken with respect to the normalised states; 0: none."""
     demos_per_step: int = 8
     """Annotated demos sampled (without replacement) for each shaping step."""
     w_r: float = 0.0

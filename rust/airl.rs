@@ -1,10 +1,12 @@
 //! The AIRL discriminator (eq. 2-3): `logit = f(s, a, s') − log π(a|s)`, binary cross-entropy with
 //! label 1 for demonstration transitions and 0 for policy transitions. With the potential left out of
-//! the logit ([`Potential::Absent`]) it is `g(s) − log π(a|s)`.
+//! the logit ([`Potential::Absent`]) it is `g(s) − log π(a|s)`. An optional gradient penalty (as in
+//! Discriminator-Actor-Critic, zero-centred) keeps the trained part of the logit smooth in the states.
 
-use ndarray::{concatenate, Array1, Array2, Axis};
+use ndarray::{concatenate, s, Array1, Array2, Axis};
 
 use crate::error::Result;
+use crate::nn::MlpCache;
 use crate::reward::{check_finite, check_same_len, NetParams, RewardNet};
 use crate::{shape_err, value_err};
 
@@ -70,6 +72,8 @@ pub struct DiscMetrics {
     pub acc_expert: f64,
     /// Share of policy logits < 0.
     pub acc_policy: f64,
+    /// Mean squared norm of the penalised input gradient (only with a gradient penalty).
+    pub grad_sq: Option<f64>,
 }
 
 /// `softplus(x) − t·x`: binary cross-entropy of logit `x` against the soft target `t`.
@@ -98,16 +102,29 @@ pub enum Potential {
     Absent,
 }
 
+/// The settings of the discriminator loss (from `TrainerConfig`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DiscSettings {
+    /// `ε`: targets `1 − ε/2` and `ε/2`.
+    pub label_smoothing: f32,
+    pub potential: Potential,
+    /// `λ` of the gradient penalty (0: none).
+    pub grad_penalty: f32,
+}
+
 /// Discriminator loss `½·mean_demo BCE(1 − ε/2, logit) + ½·mean_policy BCE(ε/2, logit)` (balanced even
-/// when the halves differ in size). Adds its gradient to `grads` when given.
+/// when the halves differ in size), plus `λ·mean ‖∇ logit‖²` over every row when `grad_penalty` is set:
+/// the gradient of the part of the logit the discriminator trains, with respect to the normalised states
+/// (`g(ŝ) − h(ŝ)` and `γ(1 − d)·h(ŝ')` with [`Potential::Trained`], else `g(ŝ)`). Adds its gradient to
+/// `grads` when given.
 pub fn discriminator_loss(
     net: &RewardNet,
     expert: &Batch,
     policy: &Batch,
-    label_smoothing: f32,
-    potential: Potential,
+    settings: DiscSettings,
     grads: Option<&mut NetParams>,
 ) -> Result<DiscMetrics> {
+    let DiscSettings { label_smoothing, potential, grad_penalty } = settings;
     for (name, batch) in [("expert", expert), ("policy", policy)] {
         if batch.obs_dim() != net.obs_dim {
             return Err(shape_err!(
@@ -145,9 +162,19 @@ pub fn discriminator_loss(
         d_logit[i] = weight * (sigmoid(logit) - target);
     }
 
+    let trained_h = match (potential, &seen) {
+        (Potential::Trained, Some((_, h_cache))) => Some(h_cache),
+        _ => None,
+    };
+    let mut grads = grads;
+    let grad_sq = (grad_penalty > 0.0).then(|| {
+        let not_done = terminated.mapv(|d| gamma * (1.0 - d));
+        let parts = PenaltyParts { net, g_cache: &g_cache, h_cache: trained_h, not_done: &not_done };
+        gradient_penalty(parts, grad_penalty, grads.as_deref_mut())
+    });
     if let Some(grads) = grads {
         net.params.reward.backward(&g_cache, &d_logit.view(), &mut grads.reward);
-        if let (Potential::Trained, Some((_, h_cache))) = (potential, &seen) {
+        if let Some(h_cache) = trained_h {
             let mut d_h = Array1::<f32>::zeros(2 * n);
             for i in 0..n {
                 d_h[i] = -d_logit[i];
@@ -156,7 +183,48 @@ pub fn discriminator_loss(
             net.params.potential.backward(h_cache, &d_h.view(), &mut grads.potential);
         }
     }
-    Ok(DiscMetrics { loss, acc_expert: correct_e as f64 / n_e as f64, acc_policy: correct_p as f64 / n_p as f64 })
+    Ok(DiscMetrics {
+        loss: loss + grad_sq.map_or(0.0, |sq| grad_penalty as f64 * sq),
+        acc_expert: correct_e as f64 / n_e as f64,
+        acc_policy: correct_p as f64 / n_p as f64,
+        grad_sq,
+    })
+}
+
+/// The forward passes a gradient penalty differentiates: `g` on the `n` states, and, when the
+/// discriminator trains it, `h` on the states then the next states (`2n` rows), with `γ(1 − d)` per row.
+struct PenaltyParts<'a> {
+    net: &'a RewardNet,
+    g_cache: &'a MlpCache,
+    h_cache: Option<&'a MlpCache>,
+    not_done: &'a Array1<f32>,
+}
+
+/// `mean ‖∇ logit‖²` over the rows (see [`discriminator_loss`]); adds `λ` times its gradient to `grads`.
+fn gradient_penalty(parts: PenaltyParts, lambda: f32, grads: Option<&mut NetParams>) -> f64 {
+    let PenaltyParts { net, g_cache, h_cache, not_done } = parts;
+    let (v_g, g_inputs) = net.params.reward.input_gradient(g_cache);
+    let n = v_g.nrows();
+    let potential = h_cache.map(|cache| net.params.potential.input_gradient(cache));
+    // ∇_ŝ logit and ∇_ŝ' logit (the latter only when h is trained).
+    let (d_s, d_next) = match &potential {
+        Some((v_h, _)) => {
+            let next = &v_h.slice(s![n.., ..]) * &not_done.view().insert_axis(Axis(1));
+            (&v_g - &v_h.slice(s![..n, ..]), Some(next))
+        }
+        None => (v_g, None),
+    };
+    let sq = d_s.iter().chain(d_next.iter().flatten()).map(|&v| (v as f64) * (v as f64)).sum::<f64>() / n as f64;
+    if let Some(grads) = grads {
+        let scale = 2.0 * lambda / n as f32;
+        net.params.reward.input_gradient_backward(&g_inputs, &(&d_s * scale).view(), &mut grads.reward);
+        if let (Some((_, h_inputs)), Some(next)) = (&potential, &d_next) {
+            let weighted_next = next * &not_done.view().insert_axis(Axis(1));
+            let d_v_h = concatenate![Axis(0), &d_s * -scale, weighted_next * scale];
+            net.params.potential.input_gradient_backward(h_inputs, &d_v_h.view(), &mut grads.potential);
+        }
+    }
+    sq
 }
 
 #[cfg(test)]
@@ -165,6 +233,10 @@ mod tests {
     use crate::test_util::{assert_gradients_match_finite_differences, random_batch};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    fn settings(label_smoothing: f32, potential: Potential, grad_penalty: f32) -> DiscSettings {
+        DiscSettings { label_smoothing, potential, grad_penalty }
+    }
 
     #[test]
     fn gradient_matches_finite_differences() {
@@ -176,9 +248,47 @@ mod tests {
         // (With `Fixed`, the loss depends on `h` but no gradient reaches it, by design.)
         for potential in [Potential::Trained, Potential::Absent] {
             assert_gradients_match_finite_differences(&mut net, |net, grads| {
-                discriminator_loss(net, &expert, &policy, 0.2, potential, grads).expect("valid").loss
+                discriminator_loss(net, &expert, &policy, settings(0.2, potential, 0.0), grads).expect("valid").loss
             });
         }
+    }
+
+    #[test]
+    fn gradient_penalty_gradient_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let mut net = RewardNet::new(4, &[6, 5], 0.9, 1, None).expect("valid");
+        net.norm.update(&random_batch(20, 4, &mut rng).obs.view());
+        let expert = random_batch(3, 4, &mut rng);
+        let policy = random_batch(2, 4, &mut rng);
+        for potential in [Potential::Trained, Potential::Absent] {
+            assert_gradients_match_finite_differences(&mut net, |net, grads| {
+                discriminator_loss(net, &expert, &policy, settings(0.2, potential, 3.0), grads).expect("valid").loss
+            });
+        }
+    }
+
+    #[test]
+    fn gradient_penalty_adds_lambda_times_the_squared_slope() {
+        // g(ŝ) = relu(w·ŝ + 100) = w·ŝ + 100 on these states: ∇g = w for every row; h = 0.
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        let mut net = RewardNet::new(3, &[1], 0.9, 0, None).expect("valid");
+        net.params.reward.fill(0.0);
+        net.params.potential.fill(0.0);
+        let g = &mut net.params.reward.layers;
+        g[0].weight.assign(&ndarray::arr2(&[[1.0, -2.0, 2.0]]));
+        g[0].bias.fill(100.0);
+        g[1].weight.fill(1.0);
+        let (expert, policy) = (random_batch(4, 3, &mut rng), random_batch(5, 3, &mut rng));
+        let plain =
+            discriminator_loss(&net, &expert, &policy, settings(0.0, Potential::Absent, 0.0), None).expect("ok");
+        let with = discriminator_loss(&net, &expert, &policy, settings(0.0, Potential::Absent, 0.5), None).expect("ok");
+        assert_eq!(plain.grad_sq, None);
+        assert!((with.grad_sq.expect("penalised") - 9.0).abs() < 1e-5);
+        assert!((with.loss - plain.loss - 4.5).abs() < 1e-5);
+        // With h trained: ∇ŝ(g − h) and γ(1 − d)∇ŝ'h; here h = 0 on every state, so only g's slope counts.
+        let trained = settings(0.0, Potential::Trained, 0.5);
+        let m = discriminator_loss(&net, &expert, &policy, trained, None).expect("ok");
+        assert!((m.grad_sq.expect("penalised") - 9.0).abs() < 1e-5);
     }
 
     #[test]
@@ -192,13 +302,15 @@ mod tests {
         expert.log_pi.fill(0.0);
         let mut policy = random_batch(6, 3, &mut rng);
         policy.log_pi.fill(0.0);
-        let m = discriminator_loss(&net, &expert, &policy, 0.0, Potential::Trained, None).expect("valid");
+        let m =
+            discriminator_loss(&net, &expert, &policy, settings(0.0, Potential::Trained, 0.0), None).expect("valid");
         assert!((m.loss - std::f64::consts::LN_2).abs() < 1e-6);
         assert_eq!((m.acc_expert, m.acc_policy), (0.0, 0.0));
         // log π = +1 on policy and −1 on demos: every logit is classified right.
         expert.log_pi.fill(-1.0);
         policy.log_pi.fill(1.0);
-        let m = discriminator_loss(&net, &expert, &policy, 0.0, Potential::Trained, None).expect("valid");
+        let m =
+            discriminator_loss(&net, &expert, &policy, settings(0.0, Potential::Trained, 0.0), None).expect("valid");
         assert_eq!((m.acc_expert, m.acc_policy), (1.0, 1.0));
         assert!((m.loss - (1.0f64 + (-1.0f64).exp()).ln()).abs() < 1e-6);
     }

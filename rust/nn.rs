@@ -97,6 +97,12 @@ pub struct MlpCache {
     inputs: Vec<Array2<f32>>,
 }
 
+/// What [`Mlp::input_gradient_backward`] needs: `∂out/∂z` of every layer and the hidden activations.
+pub struct InputGradCache {
+    deltas: Vec<Array2<f32>>,
+    masks: Vec<Array2<f32>>,
+}
+
 impl Mlp {
     /// Sizes of every layer boundary: `[n_in, hidden..., 1]`.
     pub fn sizes(n_in: usize, hidden: &[usize]) -> Vec<usize> {
@@ -164,11 +170,46 @@ impl Mlp {
             // ∂L/∂a for the previous activation, masked by ReLU' (the cached input is relu(z) > 0 iff z > 0).
             let mut d_a = Array2::zeros(input.raw_dim());
             matmul(1.0, &d_z.view(), &layer.weight.view(), 0.0, &mut d_a.view_mut());
-            let (d_flat, a_flat) = (d_a.as_slice_mut().expect("fresh array"), input.as_slice().expect("cached"));
-            for (d, &a) in d_flat.iter_mut().zip(a_flat) {
-                *d = if a > 0.0 { *d } else { 0.0 };
-            }
+            relu_mask(&mut d_a, input);
             d_z = d_a;
+        }
+    }
+
+    /// The gradient of the output with respect to the input, `(B, n_in)`, of the rows of a
+    /// [`Mlp::forward_train`] cache, and the per-layer `∂out/∂z` that [`Mlp::input_gradient_backward`]
+    /// needs. (ReLU masks are constant almost everywhere, so the gradient is linear in each weight matrix.)
+    pub fn input_gradient(&self, cache: &MlpCache) -> (Array2<f32>, InputGradCache) {
+        let rows = cache.inputs[0].nrows();
+        let last = self.layers.len() - 1;
+        let mut deltas = vec![Array2::<f32>::ones((rows, 1))];
+        for k in (1..=last).rev() {
+            let input = &cache.inputs[k];
+            let mut d = Array2::zeros(input.raw_dim());
+            matmul(1.0, &deltas[deltas.len() - 1].view(), &self.layers[k].weight.view(), 0.0, &mut d.view_mut());
+            relu_mask(&mut d, input);
+            deltas.push(d);
+        }
+        deltas.reverse(); // deltas[k] = ∂out/∂z_k
+        let mut v = Array2::zeros((rows, self.n_in()));
+        matmul(1.0, &deltas[0].view(), &self.layers[0].weight.view(), 0.0, &mut v.view_mut());
+        (v, InputGradCache { deltas, masks: cache.inputs[1..].to_vec() })
+    }
+
+    /// Adds `∂L/∂θ` to `grads` given `∂L/∂v` (`(B, n_in)`) for the input gradient `v` of
+    /// [`Mlp::input_gradient`]. Biases get none: they only move the ReLU kinks.
+    pub fn input_gradient_backward(&self, cache: &InputGradCache, d_v: &ArrayView2<f32>, grads: &mut Mlp) {
+        let deltas = &cache.deltas;
+        matmul(1.0, &deltas[0].t(), d_v, 1.0, &mut grads.layers[0].weight.view_mut());
+        let mut d_delta = Array2::zeros(deltas[0].raw_dim());
+        matmul(1.0, d_v, &self.layers[0].weight.t(), 0.0, &mut d_delta.view_mut());
+        // Layer k ≥ 1 with the mask of its input (masks[k − 1]) and its delta: deltas[k − 1] = (deltas[k] · W_k) ⊙ mask.
+        let later = self.layers.iter().zip(grads.layers.iter_mut()).skip(1).zip(&cache.masks).zip(&deltas[1..]);
+        for (((layer, grad), mask), delta) in later {
+            relu_mask(&mut d_delta, mask);
+            matmul(1.0, &delta.t(), &d_delta.view(), 1.0, &mut grad.weight.view_mut());
+            let mut next = Array2::zeros(delta.raw_dim());
+            matmul(1.0, &d_delta.view(), &layer.weight.t(), 0.0, &mut next.view_mut());
+            d_delta = next;
         }
     }
 
@@ -203,6 +244,15 @@ impl Mlp {
 
 fn relu(x: f32) -> f32 {
     x.max(0.0)
+}
+
+/// Zeroes `d` where the cached activation `a = relu(z)` is 0 (ReLU' = 0 there).
+fn relu_mask(d: &mut Array2<f32>, a: &Array2<f32>) {
+    Zip::from(d).and(a).for_each(|d, &a| {
+        if a <= 0.0 {
+            *d = 0.0;
+        }
+    });
 }
 
 /// Adam (Kingma & Ba) with bias correction and torch.optim.Adam's L2 weight decay.
@@ -309,6 +359,51 @@ mod tests {
                 net.params.potential.backward(&h_cache, &c_h.view(), &mut grads.potential);
             }
             (g.dot(&c) + h.dot(&c_h)) as f64
+        });
+    }
+
+    #[test]
+    fn input_gradient_matches_finite_differences_in_the_input() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mlp = Mlp::init(4, &[6, 5], &mut rng);
+        let x = random_matrix(3, 4, &mut rng);
+        let (v, _) = mlp.input_gradient(&mlp.forward_train(x.clone()).1);
+        let h = 1e-3f32;
+        for r in 0..3 {
+            for j in 0..4 {
+                let (mut plus, mut minus) = (x.clone(), x.clone());
+                plus[[r, j]] += h;
+                minus[[r, j]] -= h;
+                let numeric = (mlp.forward(&plus.view())[r] - mlp.forward(&minus.view())[r]) / (2.0 * h);
+                assert!((numeric - v[[r, j]]).abs() < 1e-3, "row {r} input {j}: {numeric} vs {}", v[[r, j]]);
+            }
+        }
+    }
+
+    #[test]
+    fn input_gradient_backward_matches_finite_differences() {
+        // The input gradient jumps where a bias moves a ReLU kink across a row: the check needs rows whose
+        // pre-activations all lie clear of 0.
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut net = crate::reward::RewardNet::new(5, &[7, 6], 0.9, 1, None).expect("valid");
+        let x = random_matrix(4, 5, &mut rng);
+        let c = random_matrix(4, 5, &mut rng);
+        let layers = &net.params.reward.layers;
+        let mut z = layers[0].forward(&x.view());
+        let mut nearest = z.fold(f32::MAX, |m, v| m.min(v.abs()));
+        for layer in &layers[1..layers.len() - 1] {
+            z.mapv_inplace(relu);
+            z = layer.forward(&z.view());
+            nearest = nearest.min(z.fold(f32::MAX, |m, v| m.min(v.abs())));
+        }
+        assert!(nearest > 1e-2, "a pre-activation at {nearest}: pick other rows");
+        crate::test_util::assert_gradients_match_finite_differences(&mut net, |net, grads| {
+            let mlp = &net.params.reward;
+            let (v, cache) = mlp.input_gradient(&mlp.forward_train(x.clone()).1);
+            if let Some(grads) = grads {
+                mlp.input_gradient_backward(&cache, &c.view(), &mut grads.reward);
+            }
+            (&v * &c).sum() as f64
         });
     }
 

@@ -8,7 +8,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::airl::{discriminator_loss, Batch, DiscMetrics, Potential};
+use crate::airl::{discriminator_loss, Batch, DiscMetrics, DiscSettings, Potential};
 use crate::error::Result;
 use crate::nn::Adam;
 use crate::reward::{NetParams, RewardNet};
@@ -41,6 +41,9 @@ pub struct TrainerConfig {
     pub n_shape: usize,
     pub disc_batch_size: usize,
     pub label_smoothing: f32,
+    /// Files written before this field existed had no gradient penalty: they load so.
+    #[serde(default)]
+    pub grad_penalty: f32,
     pub demos_per_step: usize,
     pub w_r: f32,
     pub w_rr: f32,
@@ -169,6 +172,9 @@ impl TrainerConfig {
                 return Err(config_err!("{name} must be a non-negative number, got {v}"));
             }
         }
+        if !(self.grad_penalty.is_finite() && self.grad_penalty >= 0.0) {
+            return Err(config_err!("grad_penalty must be a finite number >= 0, got {}", self.grad_penalty));
+        }
         if !(0.0..1.0).contains(&self.label_smoothing) {
             return Err(config_err!("label_smoothing must lie in [0, 1), got {}", self.label_smoothing));
         }
@@ -184,13 +190,14 @@ impl TrainerConfig {
         Ok(())
     }
 
-    /// How the potential takes part in the discriminator.
-    pub fn disc_potential(&self) -> Potential {
-        match (self.disc_sees_potential, self.disc_trains_potential) {
+    /// The settings of the discriminator loss: smoothing, how the potential takes part, the penalty.
+    pub fn disc_settings(&self) -> DiscSettings {
+        let potential = match (self.disc_sees_potential, self.disc_trains_potential) {
             (false, _) => Potential::Absent,
             (true, false) => Potential::Fixed,
             (true, true) => Potential::Trained,
-        }
+        };
+        DiscSettings { label_smoothing: self.label_smoothing, potential, grad_penalty: self.grad_penalty }
     }
 
     pub fn shaping_enabled(&self) -> bool {
@@ -303,8 +310,7 @@ impl Trainer {
         self.check_batches(expert, policy)?;
         let mut grads = self.net.params.zeros_like();
         let c = &self.config;
-        let metrics =
-            discriminator_loss(&self.net, expert, policy, c.label_smoothing, c.disc_potential(), Some(&mut grads))?;
+        let metrics = discriminator_loss(&self.net, expert, policy, c.disc_settings(), Some(&mut grads))?;
         Ok((metrics, grads))
     }
 
@@ -428,6 +434,9 @@ pub fn add_disc_metrics(metrics: &mut Metrics, m: &DiscMetrics, weight: f64) {
     *metrics.entry("disc_loss").or_default() += weight * m.loss;
     *metrics.entry("disc_acc_expert").or_default() += weight * m.acc_expert;
     *metrics.entry("disc_acc_policy").or_default() += weight * m.acc_policy;
+    if let Some(sq) = m.grad_sq {
+        *metrics.entry("disc_grad_sq").or_default() += weight * sq;
+    }
 }
 
 pub fn add_shaping_metrics(metrics: &mut Metrics, l: &ShapingLosses, weight: f64) {
@@ -461,6 +470,7 @@ pub mod tests {
             n_shape: 2,
             disc_batch_size: 8,
             label_smoothing: 0.0,
+            grad_penalty: 0.0,
             demos_per_step: 2,
             w_r: 1.0,
             w_rr: 1.0,
@@ -547,6 +557,7 @@ pub mod tests {
         // Out-of-range values are refused by `validate`, by name.
         assert!(config_error(&config_json_with("disc_lr", json!(-1.0))).contains("disc_lr"));
         assert!(config_error(&config_json_with("success_threshold", json!(101.0))).contains("success_threshold"));
+        assert!(config_error(&config_json_with("grad_penalty", json!(-0.5))).contains("grad_penalty"));
         assert!(config_error("{").contains("not valid JSON"));
         assert!(config_error(&format!("{} x", test_config().to_json().expect("ok"))).contains("trailing"));
         assert!(config_error("[1, 2]").contains("must be a JSON object"));

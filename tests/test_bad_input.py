@@ -476,6 +476,8 @@ def test_save_to_missing_folder(net, tmp_path):
         ({"adam_eps": -1e-8}, "adam_eps"),
         ({"weight_decay": -0.1}, "weight_decay"),
         ({"label_smoothing": 1.5}, "label_smoothing"),
+        ({"grad_penalty": -1.0}, "grad_penalty"),
+        ({"grad_penalty": float("inf")}, "grad_penalty"),
         ({"w_rr": -1.0}, "w_rr"),
         ({"progress_scale": -1.0}, "progress_scale"),
         ({"success_threshold": 150.0}, "success_threshold"),

@@ -308,6 +308,32 @@ def test_discriminator_loss_and_gradients(dim, hidden, label_smoothing, tmp_path
 
 
 @pytest.mark.parametrize(("dim", "hidden"), NETS[:2], ids=NET_IDS[:2])
+@pytest.mark.parametrize(("trains_h", "sees_h"), [(True, True), (False, True), (False, False)])
+def test_gradient_penalty(dim, hidden, trains_h, sees_h, tmp_path):
+    """The penalty's value and gradient, hand-derived in the core, against autograd's double backward."""
+    cfg = config(hidden, disc_trains_potential=trains_h, disc_sees_potential=sees_h, grad_penalty=0.7)
+    rust, twin, rng = synced_pair(dim, cfg, warm_up=True, tmp_dir=tmp_path)
+    expert = random_transitions(rng, 41, dim, shift=0.7)
+    policy = random_transitions(rng, 19, dim)
+    metrics, grads = rust.discriminator_gradients(expert, policy)
+    twin_metrics, twin_grads = twin.discriminator_gradients(expert, policy)
+    assert set(metrics) == set(twin_metrics)
+    assert_close(metrics["disc_grad_sq"], twin_metrics["disc_grad_sq"], "disc_grad_sq")
+    assert_close(metrics["disc_loss"], twin_metrics["disc_loss"], "disc_loss")
+    trained = {k for k in grads if trains_h or not k.startswith("potential.")}
+    assert all(not np.any(grads[k]) and not np.any(twin_grads[k]) for k in set(grads) - trained)
+    assert_layers_close(
+        {k: grads[k] for k in trained}, {k: twin_grads[k] for k in trained}, "d disc_loss with the penalty"
+    )
+    e, p = (TransitionTensors.from_core(b, "batch", dim, twin.device) for b in (expert, policy))
+    unpenalised = discriminator_loss(twin.net, e, p, cfg.label_smoothing, trains_h, sees_h)
+    assert unpenalised.grad_sq is None
+    expected = float(unpenalised.loss) + 0.7 * metrics["disc_grad_sq"]
+    assert metrics["disc_loss"] == pytest.approx(expected, rel=1e-5)
+    assert metrics["disc_grad_sq"] > 0.0
+
+
+@pytest.mark.parametrize(("dim", "hidden"), NETS[:2], ids=NET_IDS[:2])
 @pytest.mark.parametrize(
     ("normalize_obs", "trains_h", "sees_h"),
     [(True, True, True), (False, True, True), (True, False, True), (True, False, False)],
@@ -807,6 +833,7 @@ def test_config_fields_are_all_exercised():
         "shape_target",  # both values: test_shaping_losses_and_gradients
         "shape_form",  # both values: test_shaping_losses_and_gradients
         "disc_trains_potential",  # both values: test_discriminator_steps
+        "grad_penalty",  # both values: test_gradient_penalty
         "disc_sees_potential",  # both values: test_discriminator_steps
     }
     assert allowed <= set(core), f"not core fields: {sorted(allowed - set(core))}"

@@ -43,6 +43,8 @@ class DiscriminatorLoss(NamedTuple):
     """Number of policy logits < 0."""
     logits: torch.Tensor
     """``(n_expert + n_policy,)`` detached logits, demonstrations first."""
+    grad_sq: torch.Tensor | None
+    """Detached mean squared norm of the penalised gradient (only with a gradient penalty)."""
 
 
 def discriminator_loss(
@@ -52,6 +54,7 @@ def discriminator_loss(
     label_smoothing: float,
     train_potential: bool = True,
     sees_potential: bool = True,
+    grad_penalty: float = 0.0,
 ) -> DiscriminatorLoss:
     """The AIRL discriminator loss of ``net`` on demonstration (label 1) and policy (label 0) transitions.
 
@@ -62,25 +65,38 @@ def discriminator_loss(
         label_smoothing: ``ε``: targets ``1 - ε/2`` and ``ε/2``.
         train_potential: False: no gradient reaches ``h`` (``TrainerConfig.disc_trains_potential``).
         sees_potential: False: the logit is ``g − log π`` (``TrainerConfig.disc_sees_potential``).
+        grad_penalty: ``λ`` of ``λ·mean ‖∇ logit‖²`` (``TrainerConfig.grad_penalty``): the gradient of the
+            trained part of the logit with respect to the normalised states (``ŝ`` and, when ``h`` is
+            trained, ``ŝ'``); 0: none.
 
     Returns:
-        The loss and the counts of correctly classified transitions.
+        The loss, the counts of correctly classified transitions and the mean squared gradient norm.
     """
     both = TransitionTensors.cat(expert, policy)
+    penalised = grad_penalty > 0.0
+    obs_hat = net.normalize(both.obs).requires_grad_(penalised)
+    next_hat = net.normalize(both.next_obs).requires_grad_(penalised)
     if sees_potential:
-        f = net.shaped(both.obs, both.next_obs, both.terminated, potential_grad=train_potential)
+        f = net.shaped_normalized(obs_hat, next_hat, both.terminated, potential_grad=train_potential)
     else:
-        f = net.g(net.normalize(both.obs))
+        f = net.g(obs_hat)
+    grad_sq = None
+    if penalised:
+        inputs = [obs_hat, next_hat] if sees_potential and train_potential else [obs_hat]
+        slopes = torch.autograd.grad(f.sum(), inputs, create_graph=True)
+        grad_sq = sum(slope.square().sum() for slope in slopes) / len(f)
     logits = f - both.log_pi.to(net.dtype)
     logit_e, logit_p = logits[: len(expert)], logits[len(expert) :]
     half = 0.5 * label_smoothing
     loss_e = soft_bce_with_logits(torch.full_like(logit_e, 1.0 - half), logit_e).mean()
     loss_p = soft_bce_with_logits(torch.full_like(logit_p, half), logit_p).mean()
+    loss = 0.5 * loss_e + 0.5 * loss_p
     return DiscriminatorLoss(
-        loss=0.5 * loss_e + 0.5 * loss_p,
+        loss=loss if grad_sq is None else loss + grad_penalty * grad_sq,
         correct_expert=(logit_e > 0).sum(),
         correct_policy=(logit_p < 0).sum(),
         logits=logits.detach(),
+        grad_sq=None if grad_sq is None else grad_sq.detach(),
     )
 
 

@@ -101,9 +101,19 @@ class TorchRewardNet(nn.Module):
         Returns:
             ``f`` of every transition, shape ``(N,)``.
         """
-        n = obs.shape[0]
-        obs_hat = self.normalize(obs)
-        potentials = self.h(torch.cat([obs_hat, self.normalize(next_obs)]))
+        obs_hat, next_hat = self.normalize(obs), self.normalize(next_obs)
+        return self.shaped_normalized(obs_hat, next_hat, terminated, potential_grad)
+
+    def shaped_normalized(
+        self,
+        obs_hat: torch.Tensor,
+        next_hat: torch.Tensor,
+        terminated: torch.Tensor,
+        potential_grad: bool = True,
+    ) -> torch.Tensor:
+        """:meth:`shaped` of normalised states ``ŝ``, ``ŝ'`` (differentiable with respect to them)."""
+        n = obs_hat.shape[0]
+        potentials = self.h(torch.cat([obs_hat, next_hat]))
         if not potential_grad:
             potentials = potentials.detach()
         not_done = 1.0 - terminated.to(self.dtype)

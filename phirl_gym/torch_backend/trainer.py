@@ -216,13 +216,21 @@ class TorchTrainer:
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         c = self._config
         out = discriminator_loss(
-            self.net, expert, policy, c.label_smoothing, c.disc_trains_potential, c.disc_sees_potential
+            self.net,
+            expert,
+            policy,
+            c.label_smoothing,
+            c.disc_trains_potential,
+            c.disc_sees_potential,
+            c.grad_penalty,
         )
         metrics = {
             "disc_loss": out.loss.detach().double(),
             "disc_acc_expert": out.correct_expert.double() / len(expert),
             "disc_acc_policy": out.correct_policy.double() / len(policy),
         }
+        if out.grad_sq is not None:
+            metrics["disc_grad_sq"] = out.grad_sq.double()
         return out.loss, metrics
 
     # ---------------------------------------------------------------------------------------- shaping
