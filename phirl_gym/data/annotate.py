@@ -172,7 +172,7 @@ def read_final_states(path: str | os.PathLike[str], names: Sequence[str]) -> dic
     return out
 
 
-def _oracle_progress(
+def oracle_progress(
     env: Any,
     record: Any,
     boundaries: np.ndarray,
@@ -298,7 +298,7 @@ def annotate(
                         f"{where}: data/{name}: one step and no {FINAL_STATE}: nothing to cut into segments"
                     )
                 boundaries = equal_boundaries(last, int(segments))
-                oracle = _oracle_progress(env, record, boundaries, final_state, obs_keys, where)
+                oracle = oracle_progress(env, record, boundaries, final_state, obs_keys, where)
                 labels = annotate_demo(np.clip(oracle, 0.0, 100.0), labelers)
                 demos[name] = DemoAnnotation.from_boundaries(name, boundaries, labels=labels)
                 bar.update(task, advance=1)
