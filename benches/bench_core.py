@@ -3,6 +3,7 @@
 Measures, with runs interleaved and medians reported:
   (a) one full round (one discriminator step + one shaping step) at batch 64, 512 and 2048
       (obs_dim 19, hidden (256, 256)); the shaping step sees 4 demos of batch/4 steps, 10 segments each;
+      and the Rust round at batch 512 with the discriminator's gradient penalty against without it;
   (b) reward inference latency for 1 and 16 observations;
   (c) the machine's single-precision GEMM rate (torch.mm, 1024^3, same threads), to state each round
       as a fraction of that peak.
@@ -72,8 +73,14 @@ def make_work(batch: int, rng: np.random.Generator) -> dict[str, object]:
     return {"expert": transitions(), "policy": transitions(), "demos": demos}
 
 
-def backend_round(backend: str, batch: int, work: dict) -> Callable[[], object]:
-    config = TrainerConfig(hidden=HIDDEN, disc_batch_size=batch, demos_per_step=N_DEMOS, backend=backend)
+def backend_round(backend: str, batch: int, work: dict, grad_penalty: float = 0.0) -> Callable[[], object]:
+    config = TrainerConfig(
+        hidden=HIDDEN,
+        disc_batch_size=batch,
+        demos_per_step=N_DEMOS,
+        backend=backend,
+        grad_penalty=grad_penalty,
+    )
     trainer = Trainer(OBS_DIM, config)
     trainer.add_annotated_demos([AnnotatedDemo(*d) for d in work["demos"]])
     expert, policy = Transitions(*work["expert"]), Transitions(*work["policy"])
@@ -133,6 +140,12 @@ def main() -> None:
         result[f"speedup_round_b{batch}"] = t["torch"] / t["rust"]
         result[f"peak_fraction_b{batch}"] = round_flops(batch) / t["rust"] / 1e9 / peak
 
+    work = make_work(512, rng)
+    penalised = {name: backend_round("rust", 512, work, gp) for name, gp in (("plain", 0.0), ("gp", 1.0))}
+    t = interleaved_medians(penalised, args.repeats)
+    result["rust_gp_ms_b512"] = 1e3 * t["gp"]
+    result["gp_cost_ratio_b512"] = t["gp"] / t["plain"]
+
     net = RewardNet(OBS_DIM, HIDDEN)
     torch_trainer = Trainer(OBS_DIM, TrainerConfig(hidden=HIDDEN, backend="torch"))
     for n in (1, 16):
@@ -154,6 +167,8 @@ def main() -> None:
         rust, torch_ms = result[f"rust_ms_b{batch}"], result[f"torch_ms_b{batch}"]
         speedup, peak_fraction = result[f"speedup_round_b{batch}"], result[f"peak_fraction_b{batch}"]
         print(f"{'batch ' + str(batch):>12} {rust:9.2f} {torch_ms:9.2f} {speedup:7.2f}x {peak_fraction:8.0%}")
+    gp_ms, ratio = result["rust_gp_ms_b512"], result["gp_cost_ratio_b512"]
+    print(f"rust round at batch 512 with the gradient penalty: {gp_ms:.2f} ms ({ratio:.2f}x without)")
     for n in (1, 16):
         rust_us, torch_us = result[f"infer_us_{n}"], result[f"torch_infer_us_{n}"]
         print(f"inference of {n:>2} obs: rust {rust_us:.1f} us, torch {torch_us:.1f} us")
