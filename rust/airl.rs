@@ -122,7 +122,7 @@ pub fn discriminator_loss(
     expert: &Batch,
     policy: &Batch,
     settings: DiscSettings,
-    grads: Option<&mut NetParams>,
+    mut grads: Option<&mut NetParams>,
 ) -> Result<DiscMetrics> {
     let DiscSettings { label_smoothing, potential, grad_penalty } = settings;
     for (name, batch) in [("expert", expert), ("policy", policy)] {
@@ -166,10 +166,9 @@ pub fn discriminator_loss(
         (Potential::Trained, Some((_, h_cache))) => Some(h_cache),
         _ => None,
     };
-    let mut grads = grads;
     let grad_sq = (grad_penalty > 0.0).then(|| {
-        let not_done = terminated.mapv(|d| gamma * (1.0 - d));
-        let parts = PenaltyParts { net, g_cache: &g_cache, h_cache: trained_h, not_done: &not_done };
+        let discount = terminated.mapv(|d| gamma * (1.0 - d));
+        let parts = PenaltyParts { net, g_cache: &g_cache, h_cache: trained_h, discount: &discount };
         gradient_penalty(parts, grad_penalty, grads.as_deref_mut())
     });
     if let Some(grads) = grads {
@@ -197,19 +196,19 @@ struct PenaltyParts<'a> {
     net: &'a RewardNet,
     g_cache: &'a MlpCache,
     h_cache: Option<&'a MlpCache>,
-    not_done: &'a Array1<f32>,
+    discount: &'a Array1<f32>,
 }
 
 /// `mean ‖∇ logit‖²` over the rows (see [`discriminator_loss`]); adds `λ` times its gradient to `grads`.
 fn gradient_penalty(parts: PenaltyParts, lambda: f32, grads: Option<&mut NetParams>) -> f64 {
-    let PenaltyParts { net, g_cache, h_cache, not_done } = parts;
+    let PenaltyParts { net, g_cache, h_cache, discount } = parts;
     let (v_g, g_inputs) = net.params.reward.input_gradient(g_cache);
     let n = v_g.nrows();
     let potential = h_cache.map(|cache| net.params.potential.input_gradient(cache));
     // ∇_ŝ logit and ∇_ŝ' logit (the latter only when h is trained).
     let (d_s, d_next) = match &potential {
         Some((v_h, _)) => {
-            let next = &v_h.slice(s![n.., ..]) * &not_done.view().insert_axis(Axis(1));
+            let next = &v_h.slice(s![n.., ..]) * &discount.view().insert_axis(Axis(1));
             (&v_g - &v_h.slice(s![..n, ..]), Some(next))
         }
         None => (v_g, None),
@@ -219,7 +218,7 @@ fn gradient_penalty(parts: PenaltyParts, lambda: f32, grads: Option<&mut NetPara
         let scale = 2.0 * lambda / n as f32;
         net.params.reward.input_gradient_backward(&g_inputs, &(&d_s * scale).view(), &mut grads.reward);
         if let (Some((_, h_inputs)), Some(next)) = (&potential, &d_next) {
-            let weighted_next = next * &not_done.view().insert_axis(Axis(1));
+            let weighted_next = next * &discount.view().insert_axis(Axis(1));
             let d_v_h = concatenate![Axis(0), &d_s * -scale, weighted_next * scale];
             net.params.potential.input_gradient_backward(h_inputs, &d_v_h.view(), &mut grads.potential);
         }
