@@ -23,8 +23,9 @@ from phirl_gym.wrappers import REWARD_KINDS
 
 #: Trainer defaults per env. PointLift's run eight discriminator and eight shaping steps, both at lr
 #: 3e-4, every 50 env steps; README.md has the measurements behind them. Both envs cap the
-#: discriminator's confidence (label smoothing 0.2) and leave PHIRL's potential ``h`` to progress, out of
-#: the discriminator's logit (docs/experiments.md, sections 9-14; Lift's are not yet measured).
+#: discriminator's confidence (label smoothing 0.2), penalise its slope (gradient penalty 1) and leave
+#: PHIRL's potential ``h`` to progress, out of the discriminator's logit (docs/experiments.md, sections
+#: 9-16; Lift's are not yet measured).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -34,6 +35,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "n_disc": 8,
         "n_shape": 8,
         "label_smoothing": 0.2,
+        "grad_penalty": 1.0,
         "disc_trains_potential": False,
         "disc_sees_potential": False,
     },
@@ -45,6 +47,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "n_disc": 1,
         "n_shape": 8,
         "label_smoothing": 0.2,
+        "grad_penalty": 1.0,
         "disc_trains_potential": False,
         "disc_sees_potential": False,
     },
