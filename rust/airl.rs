@@ -237,33 +237,30 @@ mod tests {
         DiscSettings { label_smoothing, potential, grad_penalty }
     }
 
-    #[test]
-    fn gradient_matches_finite_differences() {
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
+    /// The loss's gradient against central differences, with `h` trained and absent from the logit.
+    /// (With `Fixed`, the loss depends on `h` but no gradient reaches it, by design.)
+    fn check_gradient(seed: u64, n_expert: usize, n_policy: usize, grad_penalty: f32) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut net = RewardNet::new(4, &[6, 5], 0.9, 1, None).expect("valid");
         net.norm.update(&random_batch(20, 4, &mut rng).obs.view());
-        let expert = random_batch(7, 4, &mut rng);
-        let policy = random_batch(5, 4, &mut rng);
-        // (With `Fixed`, the loss depends on `h` but no gradient reaches it, by design.)
+        let expert = random_batch(n_expert, 4, &mut rng);
+        let policy = random_batch(n_policy, 4, &mut rng);
         for potential in [Potential::Trained, Potential::Absent] {
+            let settings = settings(0.2, potential, grad_penalty);
             assert_gradients_match_finite_differences(&mut net, |net, grads| {
-                discriminator_loss(net, &expert, &policy, settings(0.2, potential, 0.0), grads).expect("valid").loss
+                discriminator_loss(net, &expert, &policy, settings, grads).expect("valid").loss
             });
         }
     }
 
     #[test]
+    fn gradient_matches_finite_differences() {
+        check_gradient(11, 7, 5, 0.0);
+    }
+
+    #[test]
     fn gradient_penalty_gradient_matches_finite_differences() {
-        let mut rng = ChaCha8Rng::seed_from_u64(13);
-        let mut net = RewardNet::new(4, &[6, 5], 0.9, 1, None).expect("valid");
-        net.norm.update(&random_batch(20, 4, &mut rng).obs.view());
-        let expert = random_batch(3, 4, &mut rng);
-        let policy = random_batch(2, 4, &mut rng);
-        for potential in [Potential::Trained, Potential::Absent] {
-            assert_gradients_match_finite_differences(&mut net, |net, grads| {
-                discriminator_loss(net, &expert, &policy, settings(0.2, potential, 3.0), grads).expect("valid").loss
-            });
-        }
+        check_gradient(13, 3, 2, 3.0);
     }
 
     #[test]
