@@ -31,7 +31,7 @@ def main() -> None:
         args.model = str(SCRATCH / "phirl_example_reward.safetensors")
         keys = env.unwrapped.obs_keys
         RewardNet(env.observation_space.shape[0], obs_keys=keys).save(args.model)
-    env = PHIRLReward(env, RewardNet.load(args.model))  # reward="g" for the disentangled reward
+    env = PHIRLReward(env, args.model)  # the reward kind its run trained on; reward="g": the state reward
 
     env.reset(seed=0)
     learned, original = [], []

@@ -23,13 +23,7 @@ from stable_baselines3 import PPO, SAC
 from phirl_gym.data import atomic_path
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
-
-
-def _run_config(run: Path) -> dict[str, Any]:
-    path = run / "config.json"
-    if not path.exists():
-        raise ConfigError(f"{run}: not a training run (no config.json)")
-    return json.loads(path.read_text())
+from phirl_gym.run_files import read_run_config
 
 
 def evaluate_policy(
@@ -108,7 +102,7 @@ def evaluate_run(
         The evaluation (also in ``<run>/eval.json``).
     """
     run_dir = Path(run)
-    config = _run_config(run_dir)
+    config = read_run_config(run_dir)
     algo = SAC if config["algo"] == "sac" else PPO
     policy_path = run_dir / "policy.zip"
     if not policy_path.exists():

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,10 +37,9 @@ from phirl_gym.expert import ExpertData, load_demonstrations
 from phirl_gym.periodic import CheckpointCallback, EvalCurveCallback, OnlineAnnotationCallback, write_csv
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
+from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.settings import RunConfig
 from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
-
-CONFIG_FILE = "config.json"
 
 
 @dataclass
@@ -109,7 +107,7 @@ def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> None:
         return
     if not config_path.exists():
         raise ConfigError(f"{run_dir}: nothing to resume (no {CONFIG_FILE})")
-    stored = resolve(RunConfig.from_dict(json.loads(config_path.read_text())))
+    stored = resolve(RunConfig.from_dict(read_run_config(run_dir)))
     diff = [
         f"{f.name}: stored {getattr(stored, f.name)!r}, given {getattr(config, f.name)!r}"
         for f in dataclasses.fields(RunConfig)
@@ -174,7 +172,7 @@ def _learn(
 
 
 def _write_outputs(run: Run, run_dir: Path) -> None:
-    run.trainer.reward_net().save(run_dir / "reward.safetensors")
+    run.trainer.reward_net().save(run_dir / REWARD_FILE)
     run.trainer.save(run_dir / "trainer.safetensors")
     buffer = io.BytesIO()
     run.model.save(buffer)

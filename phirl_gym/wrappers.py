@@ -24,7 +24,8 @@ from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from phirl_gym._core import RewardNet
-from phirl_gym.errors import ShapeError
+from phirl_gym.errors import ConfigError, ShapeError
+from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.trainer import Trainer
 
 #: The reward a policy is trained on (``RunConfig.reward``).
@@ -101,11 +102,31 @@ def load_reward_model(reward_model: RewardModel) -> RewardNet:
             f"{type(reward_model).__name__}"
         )
     path = Path(reward_model)
-    return RewardNet.load(path / "reward.safetensors" if path.is_dir() else path)
+    return RewardNet.load(path / REWARD_FILE if path.is_dir() else path)
+
+
+def default_reward_kind(reward_model: RewardModel) -> RewardKind:
+    """The reward kind a model was trained with: its run's ``reward`` setting, else ``"f"``.
+
+    The run is the directory given, or the one holding the given model file, when it has a ``config.json``.
+
+    Raises:
+        ConfigError: That ``config.json`` is unreadable or its ``reward`` is not a reward kind.
+    """
+    if not isinstance(reward_model, (str, os.PathLike)):
+        return "f"
+    path = Path(reward_model)
+    run_dir = path if path.is_dir() else path.parent
+    if not (run_dir / CONFIG_FILE).exists():
+        return "f"
+    kind = read_run_config(run_dir).get("reward", "f")
+    if kind not in REWARD_KINDS:
+        raise ConfigError(f"{run_dir / CONFIG_FILE}: reward must be one of {REWARD_KINDS}, got {kind!r}")
+    return kind
 
 
 class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Replace the reward with a learned one: ``f(s, a, s')`` by default, ``g(s)`` with ``reward="g"``.
+    """Replace the reward with a learned one: by default the kind its training run used (``f`` otherwise).
 
     The environment's reward goes to ``info["env_reward"]`` (kept if the env already sets it).
 
@@ -127,20 +148,25 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: The environment; its observations must be flat vectors of the model's ``obs_dim``.
         reward_model: A fixed learned reward: a :class:`~phirl_gym.RewardNet`, the path of its
             ``reward.safetensors`` file, or a run directory of ``phirl train`` (its ``reward.safetensors``).
-        reward: ``"f"`` (AIRL's shaped training reward) or ``"g"`` (the disentangled state reward).
+        reward: ``"f"`` (AIRL's shaped training reward), ``"g"`` (the disentangled state reward) or
+            ``"f_neg"`` (``RunConfig.reward``). None: the ``reward`` of the run the model comes from (a
+            run directory, or a model file beside a run's ``config.json``), else ``"f"``.
 
     Raises:
+        ConfigError: ``reward`` is not a reward kind, or the run's ``config.json`` is unreadable.
         ModelFileError: ``reward_model`` names a missing or unreadable file.
         ShapeError: the model's ``obs_dim`` or ``obs_keys`` do not match the environment.
     """
 
-    def __init__(self, env: gym.Env, reward_model: RewardModel, reward: RewardKind = "f") -> None:
+    def __init__(self, env: gym.Env, reward_model: RewardModel, reward: RewardKind | None = None) -> None:
+        if reward is None:
+            reward = default_reward_kind(reward_model)
+        if reward not in REWARD_KINDS:
+            raise ConfigError(f"reward must be one of {REWARD_KINDS}, got {reward!r}")
         # The spec records a path as a string (JSON-ready), a RewardNet by value (a copy).
         recorded = os.fspath(reward_model) if isinstance(reward_model, os.PathLike) else reward_model
         gym.utils.RecordConstructorArgs.__init__(self, reward_model=recorded, reward=reward)
         gym.Wrapper.__init__(self, env)
-        if reward not in REWARD_KINDS:
-            raise ValueError(f"reward must be one of {REWARD_KINDS}, got {reward!r}")
         self.reward_net = load_reward_model(reward_model)
         check_compatible(self.reward_net, env.observation_space, _env_obs_keys(env))
         self.reward_kind: RewardKind = reward
@@ -148,7 +174,9 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._spec_is_the_envs = False
 
     @classmethod
-    def from_entry_point(cls, env: gym.Env, reward_model: RewardModel, reward: RewardKind) -> PHIRLReward:
+    def from_entry_point(
+        cls, env: gym.Env, reward_model: RewardModel, reward: RewardKind | None
+    ) -> PHIRLReward:
         """The wrapper built by a registered id's entry point, whose kwargs already record the model.
 
         Its spec is the env's (``reward_model`` is among the env kwargs), so rebuilding from the spec does

@@ -573,3 +573,25 @@ def test_python_only_fields_stay_out_of_the_core_and_come_back_as_given(tmp_path
     assert trainer.config == config
     trainer.save(tmp_path / "t.safetensors")  # files keep the Python-only fields beside the core ones
     assert CoreTrainer.load(tmp_path / "t.safetensors").config == config
+
+
+@pytest.mark.parametrize("text", ["{not json", "[1, 2]", None])
+def test_a_bad_run_directory_is_a_one_line_config_error(tmp_path, text):
+    """evaluate, alignment and resume read a run's config.json the same way: a bad one is named."""
+    from phirl_gym.alignment import run_alignment
+    from phirl_gym.evaluate import evaluate_run
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import train
+
+    if text is not None:
+        (tmp_path / "config.json").write_text(text)
+    word = "config.json"
+    calls = [
+        lambda: evaluate_run(tmp_path),
+        lambda: run_alignment(tmp_path, tmp_path / "d.hdf5", tmp_path / "a.json"),
+        lambda: train(RunConfig(dataset="d.hdf5", method="airl"), tmp_path, resume=True),
+    ]
+    for call in calls:
+        with pytest.raises(ConfigError, match=re.escape(word)) as err:
+            call()
+        assert "\n" not in str(err.value)

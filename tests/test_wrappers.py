@@ -1,3 +1,5 @@
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -90,9 +92,7 @@ def check_rewards(env, net, kind="f", steps=25, seed=0):
     env.action_space.seed(seed)
     for _ in range(steps):
         next_obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        expected = (
-            net.shaped(obs[None], next_obs[None], [terminated]) if kind == "f" else net.reward(obs[None])
-        )
+        expected = expected_reward(net, kind, obs[None], next_obs[None], np.array([terminated], np.float32))
         assert reward == pytest.approx(float(expected[0]), rel=1e-6, abs=1e-7)
         assert "env_reward" in info
         obs = next_obs
@@ -119,6 +119,35 @@ def test_a_model_path_is_recorded_and_the_spec_rebuilds_the_wrapped_env(tmp_path
         assert len(phirl_wrappers(again)) == 1 and again.unwrapped.horizon == 20
         check_rewards(again, net)
     check_rewards(PHIRLReward(env, tmp_path), net)  # a run directory: its reward.safetensors
+
+
+def test_a_models_run_sets_the_default_reward_kind(tmp_path):
+    """A run's reward.safetensors is served as the run trained on it (its config.json's ``reward``)."""
+    env, net, path = saved_net(tmp_path)
+    (tmp_path / "config.json").write_text(json.dumps({"reward": "f_neg"}))
+    for model in (tmp_path, path, str(path)):
+        wrapped = PHIRLReward(env, model)
+        assert (
+            wrapped.reward_kind == "f_neg"
+            and wrapped.spec.additional_wrappers[-1].kwargs["reward"] == "f_neg"
+        )
+        check_rewards(wrapped, net, "f_neg")
+    assert PHIRLReward(env, path, reward="g").reward_kind == "g"
+    made = gym.make("phirl_gym/PointLift-v0", reward_model=str(tmp_path))
+    assert phirl_wrappers(made)[0].reward_kind == "f_neg"
+    check_rewards(gym.make(made.spec), net, "f_neg")
+    assert PHIRLReward(env, net).reward_kind == "f"  # no run: AIRL's f
+
+
+@pytest.mark.parametrize("text", ['{"reward": "best"}', "{not json", "[1, 2]"])
+def test_a_bad_run_config_beside_a_model_is_a_one_line_error(tmp_path, text):
+    env, _, path = saved_net(tmp_path)
+    (tmp_path / "config.json").write_text(text)
+    with pytest.raises(ConfigError, match=r"config\.json") as err:
+        PHIRLReward(env, path)
+    assert "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match="reward must be one of"):
+        PHIRLReward(env, path, reward="best")
 
 
 def test_wrappers_named_by_import_path_and_kwargs_work(tmp_path):

@@ -92,7 +92,7 @@ class EnvFactory:
             return env
         from phirl_gym.wrappers import PHIRLReward
 
-        return PHIRLReward.from_entry_point(env, reward_model, reward or "f")
+        return PHIRLReward.from_entry_point(env, reward_model, reward)
 
 
 make_lift = EnvFactory("lift")

@@ -22,6 +22,7 @@ from scipy import stats
 
 from phirl_gym.data import atomic_path, write_atomic
 from phirl_gym.evaluate import two_proportion_test
+from phirl_gym.run_files import REWARD_FILE
 from phirl_gym.sweep.grid import Cell, Grid
 from phirl_gym.sweep.runner import CELL_FILE, FAILED_FILE, FILES_FILE
 
@@ -214,7 +215,7 @@ def _reward_plots(grid: Grid, root: Path) -> list[str]:
         for cell in grid.cells():
             run = root / cell.path
             if cell.dataset == name and cell.method.upper() not in nets and (run / CELL_FILE).exists():
-                nets[cell.method.upper()] = RewardNet.load(run / "reward.safetensors")
+                nets[cell.method.upper()] = RewardNet.load(run / REWARD_FILE)
         if not nets or not f.get("heldout_dataset"):
             continue
         data = read_robomimic(f["heldout_dataset"], obs_keys=next(iter(nets.values())).obs_keys)

@@ -1,0 +1,36 @@
+"""The files of a training run's directory: their names and the reader of its stored config."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from phirl_gym.errors import ConfigError
+
+#: The run's resolved :class:`~phirl_gym.settings.RunConfig` as JSON.
+CONFIG_FILE = "config.json"
+#: The final learned reward (a :class:`~phirl_gym.RewardNet` file).
+REWARD_FILE = "reward.safetensors"
+
+
+def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """The stored config of a run directory, as a dict.
+
+    Raises:
+        ConfigError: No ``config.json`` there, or it is not a JSON object (one line naming the file).
+    """
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.exists():
+        raise ConfigError(f"{run_dir}: not a training run (no {CONFIG_FILE})")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ConfigError(f"{path}: unreadable ({err})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+__all__ = ["CONFIG_FILE", "REWARD_FILE", "read_run_config"]
