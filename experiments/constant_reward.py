@@ -125,6 +125,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"reward": args.reward, "terminate_on_success": terminate, "timesteps": args.timesteps}
     result["eval_every"] = args.eval_every
+    result["sac"] = DEFAULT_ALGO[("pointlift", "sac")]
     result["runs"] = runs
     name = "fixed_reward" if fixed else "env_reward" if args.reward == "env" else "constant_reward"
     name += "" if terminate else "_no_termination"
