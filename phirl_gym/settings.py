@@ -71,10 +71,13 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
     },
 }
 #: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
-#: instead of a few per tensor): ~10% faster PointLift SAC steps here (4.6 against 5.2 ms).
+#: instead of a few per tensor): ~10% faster PointLift SAC steps here (4.6 against 5.2 ms). PointLift's
+#: SAC starts its entropy coefficient at 0.1 (SB3: 1) and updates after 200 steps: both methods then reach
+#: 80% success in about half the steps (docs/experiments.md, sections 17-18; Lift's are not measured).
 DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
     ("pointlift", "sac"): {
-        "learning_starts": 1000,
+        "learning_starts": 200,
+        "ent_coef": "auto_0.1",
         "policy_kwargs": {"net_arch": [64, 64], "optimizer_kwargs": {"fused": True}},
     },
     ("pointlift", "ppo"): {"n_steps": 1024, "batch_size": 256, "policy_kwargs": {"net_arch": [64, 64]}},
