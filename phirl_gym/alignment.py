@@ -28,7 +28,7 @@ from phirl_gym.config import TrainerConfig
 from phirl_gym.data import load_annotations, read_robomimic, write_atomic
 from phirl_gym.errors import ConfigError
 from phirl_gym.run_files import REWARD_FILE, read_run_config
-from phirl_gym.wrappers import learned_reward
+from phirl_gym.wrappers import learned_reward, run_reward_kind
 
 
 def demo_terms(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> tuple[Any, Any]:
@@ -101,12 +101,12 @@ def run_alignment(
         DatasetError, AnnotationError, ModelFileError: Unreadable inputs (named in the message).
     """
     run_dir = Path(run)
-    config, model = read_run_config(run_dir), run_dir / REWARD_FILE
+    kind, model = run_reward_kind(read_run_config(run_dir), run_dir), run_dir / REWARD_FILE
     if not model.exists():
         raise ConfigError(f"{run_dir}: not a finished training run (no {REWARD_FILE})")
     net = RewardNet.load(model)
     data = read_robomimic(dataset, obs_keys=net.obs_keys)
-    result = alignment(net, data, load_annotations(annotations), kind=config["reward"])
+    result = alignment(net, data, load_annotations(annotations), kind=kind)
     result.update({"run": str(run_dir), "dataset": str(dataset), "annotations": str(annotations)})
     if out is not None:
         write_atomic(out, json.dumps(result, indent=2))

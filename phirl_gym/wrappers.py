@@ -119,9 +119,20 @@ def default_reward_kind(reward_model: RewardModel) -> RewardKind:
     run_dir = path if path.is_dir() else path.parent
     if not (run_dir / CONFIG_FILE).exists():
         return "f"
-    kind = read_run_config(run_dir).get("reward", "f")
+    return run_reward_kind(read_run_config(run_dir), run_dir)
+
+
+def run_reward_kind(config: dict[str, Any], run_dir: str | os.PathLike[str]) -> RewardKind:
+    """The ``reward`` of a run's stored config (``"f"`` if it has none).
+
+    Raises:
+        ConfigError: It is not a reward kind (naming the run's ``config.json``).
+    """
+    kind = config.get("reward", "f")
     if kind not in REWARD_KINDS:
-        raise ConfigError(f"{run_dir / CONFIG_FILE}: reward must be one of {REWARD_KINDS}, got {kind!r}")
+        raise ConfigError(
+            f"{Path(run_dir) / CONFIG_FILE}: reward must be one of {REWARD_KINDS}, got {kind!r}"
+        )
     return kind
 
 

@@ -595,3 +595,11 @@ def test_a_bad_run_directory_is_a_one_line_config_error(tmp_path, text):
         with pytest.raises(ConfigError, match=re.escape(word)) as err:
             call()
         assert "\n" not in str(err.value)
+
+
+def test_a_runs_unknown_reward_kind_is_named_by_alignment(tmp_path):
+    from phirl_gym.alignment import run_alignment
+
+    (tmp_path / "config.json").write_text('{"reward": "best"}')
+    with pytest.raises(ConfigError, match=r"config\.json: reward must be one of"):
+        run_alignment(tmp_path, tmp_path / "d.hdf5", tmp_path / "a.json")
