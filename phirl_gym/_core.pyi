@@ -64,6 +64,14 @@ class RewardNet:
         """Potential ``h(ŝ)``: ``(N, obs_dim)`` -> ``(N,)``."""
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """Shaped reward ``f``: obs and next_obs ``(N, obs_dim)``, terminated ``(N,)`` (bool or 0/1)."""
+    def moved_toward(self, target: RewardNet, rate: float) -> RewardNet:
+        """This net moved ``rate`` (in (0, 1]) of the way toward ``target`` (a Polyak average).
+
+        Every tensor and the normaliser's mean and variance become ``(1 - rate) * self + rate * target``.
+
+        Raises:
+            ConfigError: The nets differ in shape or gamma, or ``rate`` is outside (0, 1].
+        """
     def state_dict(self) -> dict[str, _F32]:
         """Every tensor by its torch name (copies)."""
     def save(self, path: str | PathLike[str]) -> None:

@@ -28,12 +28,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-from phirl_gym._core import Transitions
+from phirl_gym._core import RewardNet, Transitions
 from phirl_gym.expert import ExpertData
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.settings import LOG_PI_MODES
 from phirl_gym.trainer import Trainer
-from phirl_gym.wrappers import PHIRLVecReward, StepRecord, learned_reward
+from phirl_gym.wrappers import PHIRLVecReward, RewardSource, StepRecord, learned_reward
 
 SAC_ACTION_CLIP = 1.0 - 1e-3
 
@@ -71,6 +71,9 @@ class PHIRLCallback(BaseCallback):
             None: unbounded.
         seed: Seed of the callback's demonstration and policy subsampling.
         verbose: SB3 verbosity.
+        reward_rate: How far the reward the policy is trained on moves toward the trainer's after each
+            round (``RunConfig.policy_reward_rate``): 1 is the trainer's own; below 1 a Polyak average of
+            the reward net, starting from the trainer's initial net.
     """
 
     algorithm: type[BaseAlgorithm] = BaseAlgorithm
@@ -83,13 +86,18 @@ class PHIRLCallback(BaseCallback):
         seed: int = 0,
         verbose: int = 0,
         log_pi_floor: float | None = None,
+        reward_rate: float = 1.0,
     ) -> None:
         super().__init__(verbose)
         if len(expert) == 0:
             raise ValueError("PHIRLCallback needs at least one demonstration transition")
         if log_pi not in LOG_PI_MODES:
             raise ValueError(f"log_pi must be one of {LOG_PI_MODES}, got {log_pi!r}")
+        if not 0.0 < reward_rate <= 1.0:
+            raise ValueError(f"reward_rate must be in (0, 1], got {reward_rate!r}")
         self.trainer, self.expert, self.log_pi, self.log_pi_floor = trainer, expert, log_pi, log_pi_floor
+        self.reward_rate = reward_rate
+        self._averaged_reward: RewardNet | None = trainer.reward_net() if reward_rate < 1.0 else None
         self.rng = np.random.default_rng(seed)
         self.history: list[dict[str, float]] = []
         self.successes: collections.deque[float] = collections.deque(maxlen=100)
@@ -118,6 +126,18 @@ class PHIRLCallback(BaseCallback):
                 return env
             env = getattr(env, "venv", None)
         raise TypeError("the model's env must be wrapped in PHIRLVecReward")
+
+    @property
+    def policy_reward(self) -> RewardSource:
+        """The reward the policy is trained on: the trainer's, or its average when ``reward_rate`` < 1."""
+        return self.trainer if self._averaged_reward is None else self._averaged_reward
+
+    def _follow_trainer(self) -> None:
+        """After a round: move the averaged reward toward the trainer's (nothing at ``reward_rate`` 1)."""
+        if self._averaged_reward is not None:
+            self._averaged_reward = self._averaged_reward.moved_toward(
+                self.trainer.reward_net(), self.reward_rate
+            )
 
     def _log_pi_scale(self) -> float:
         """The factor of ``log π`` in the discriminator's logit."""
@@ -186,6 +206,7 @@ class PHIRLCallback(BaseCallback):
             "successes": list(self.successes),
             "episode_success": None if self._episode_success is None else self._episode_success.tolist(),
             "history": self.history,
+            "averaged_reward": self._averaged_reward,
         }
 
     def load_state(self, state: dict[str, Any]) -> None:
@@ -195,6 +216,7 @@ class PHIRLCallback(BaseCallback):
         flags = state["episode_success"]
         self._episode_success = None if flags is None else np.array(flags, bool)
         self.history = list(state["history"])
+        self._averaged_reward = state.get("averaged_reward")
 
 
 class PPOPHIRLCallback(PHIRLCallback):
@@ -219,8 +241,9 @@ class PPOPHIRLCallback(PHIRLCallback):
         seed: int = 0,
         verbose: int = 0,
         log_pi_floor: float | None = None,
+        reward_rate: float = 1.0,
     ) -> None:
-        super().__init__(trainer, expert, log_pi, seed, verbose, log_pi_floor)
+        super().__init__(trainer, expert, log_pi, seed, verbose, log_pi_floor, reward_rate)
         self.normalize_reward = normalize_reward
         self.reward_stats = RunningMeanStd(shape=())
 
@@ -236,7 +259,8 @@ class PPOPHIRLCallback(PHIRLCallback):
         old = np.stack([r.learned_reward for r in records])
         policy = self._transitions(obs, next_obs, terminated, buffer.log_probs.reshape(-1), "policy")
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
-        new = learned_reward(self.trainer, self.venv.reward_kind, obs, next_obs, terminated)
+        self._follow_trainer()
+        new = learned_reward(self.policy_reward, self.venv.reward_kind, obs, next_obs, terminated)
         new = new.reshape(old.shape)
         if self.normalize_reward:
             self.reward_stats.update(new.reshape(-1))
@@ -284,8 +308,9 @@ class SACPHIRLCallback(PHIRLCallback):
         seed: int = 0,
         verbose: int = 0,
         log_pi_floor: float | None = None,
+        reward_rate: float = 1.0,
     ) -> None:
-        super().__init__(trainer, expert, log_pi, seed, verbose, log_pi_floor)
+        super().__init__(trainer, expert, log_pi, seed, verbose, log_pi_floor, reward_rate)
         self.update_every, self.policy_window = update_every, policy_window
         self._last_round_step = 0
 
@@ -294,7 +319,7 @@ class SACPHIRLCallback(PHIRLCallback):
         buffer = self.model.replay_buffer
         if not isinstance(buffer, PHIRLReplayBuffer):
             raise TypeError("SAC with PHIRL needs replay_buffer_class=PHIRLReplayBuffer")
-        buffer.reward_source, buffer.reward_kind = self.trainer, self.venv.reward_kind
+        buffer.reward_source, buffer.reward_kind = self.policy_reward, self.venv.reward_kind
         buffer.keep_terminal_potential = self.venv.keep_terminal_potential
 
     def _on_step(self) -> bool:
@@ -313,6 +338,8 @@ class SACPHIRLCallback(PHIRLCallback):
         log_pi = policy_log_prob(self.model, obs, actions)
         policy = self._transitions(obs, next_obs, terminated, log_pi, "policy")
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
+        self._follow_trainer()
+        self.model.replay_buffer.reward_source = self.policy_reward
         stats = self._bookkeeping(self.venv.pop_records())
         self._last_round_step = self.num_timesteps
         self._log({**metrics, **stats})

@@ -150,15 +150,22 @@ class RunConfig:
     policy_window: int | None = None
     """SAC: recent replay rows (each holds ``n_envs`` transitions) a round's policy set is drawn from
     (recent, so that their actions are close to the current policy's)."""
+    policy_reward_rate: float = 1.0
+    """How far the reward the policy is trained on moves toward the discriminator's after each round: 1
+    (AIRL's) trains the policy on the current reward net; below 1 on a Polyak average of its history
+    (time constant about ``update_every / rate`` env steps), so the policy answers the average
+    discriminator instead of chasing the latest one. The saved ``reward.safetensors`` is the trainer's."""
     expert_in_replay: bool = True
     """SAC: put the demonstration transitions into the replay buffer too (as in DAC); their rewards are
     computed at sample time like every other transition."""
     normalize_reward: bool = True
     """PPO: divide relabelled rewards by their running std."""
     reward: str = "f_neg"
-    """Reward the policy is trained on: ``f`` (AIRL's), ``g``, or ``f_neg``: ``f`` with ``g`` mapped through
+    """Reward the policy is trained on: ``f`` (AIRL's), ``g``, ``f_neg``: ``f`` with ``g`` mapped through
     ``log σ`` (monotone, never positive), so that the ``g`` part never pays the policy for staying near
-    the demos' states instead of ending the episode at success."""
+    the demos' states instead of ending the episode at success; or ``f_neg_level``: ``f_neg`` plus
+    ``0.1·h(s')``, which pays staying at a high potential in episodes that run the whole horizon
+    (docs/method.md, section 2)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: none)."""
     torch_threads: int = 1
@@ -249,6 +256,9 @@ class RunConfig:
             _core.Trainer(1, self.trainer_config())
         except ConfigError as err:
             raise ConfigError(f"trainer: {err}") from None
+        rate = self.policy_reward_rate
+        if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0.0 < rate <= 1.0:
+            raise ConfigError(f"policy_reward_rate must be a number in (0, 1], got {rate!r}")
         if self.disc_log_pi_floor is not None and not math.isfinite(self.disc_log_pi_floor):
             raise ConfigError(f"disc_log_pi_floor must be a finite number, got {self.disc_log_pi_floor!r}")
         if not self.dataset:

@@ -88,7 +88,12 @@ def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
 
 def make_phirl_callback(config: RunConfig, trainer: Any, expert: ExpertData) -> PHIRLCallback:
     """The PHIRL callback of the run's algorithm."""
-    shared = {"log_pi": config.disc_log_pi, "log_pi_floor": config.disc_log_pi_floor, "seed": config.seed}
+    shared = {
+        "log_pi": config.disc_log_pi,
+        "log_pi_floor": config.disc_log_pi_floor,
+        "seed": config.seed,
+        "reward_rate": config.policy_reward_rate,
+    }
     if config.algo == "sac":
         return SACPHIRLCallback(
             trainer, expert, update_every=config.update_every, policy_window=config.policy_window, **shared

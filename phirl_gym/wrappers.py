@@ -29,9 +29,11 @@ from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.trainer import Trainer
 
 #: The reward a policy is trained on (``RunConfig.reward``).
-RewardKind = Literal["f", "g", "f_neg"]
+RewardKind = Literal["f", "g", "f_neg", "f_neg_level"]
 REWARD_KINDS: tuple[RewardKind, ...] = get_args(RewardKind)
 RewardSource = RewardNet | Trainer
+#: Weight of the potential's level in ``f_neg_level``.
+LEVEL_WEIGHT = 0.1
 
 
 def _env_obs_keys(env: gym.Env | VecEnv) -> list[str] | None:
@@ -78,9 +80,12 @@ def learned_reward(
         return source.shaped(obs, next_obs, terminated)
     if kind == "g":
         return source.reward(obs)
-    if kind == "f_neg":
+    if kind in ("f_neg", "f_neg_level"):
         g = source.reward(obs)
-        return (source.shaped(obs, next_obs, terminated) - g - np.logaddexp(0.0, -g)).astype(np.float32)
+        f_neg = source.shaped(obs, next_obs, terminated) - g - np.logaddexp(0.0, -g)
+        if kind == "f_neg_level":
+            f_neg = f_neg + LEVEL_WEIGHT * source.potential(next_obs)
+        return f_neg.astype(np.float32)
     raise ValueError(f"reward kind must be one of {REWARD_KINDS}, got {kind!r}")
 
 

@@ -208,6 +208,10 @@ impl RewardNet {
         eval_shaped(py, &self.inner, obs, next_obs, terminated)
     }
 
+    fn moved_toward(&self, target: &RewardNet, rate: f32) -> PyResult<RewardNet> {
+        Ok(RewardNet { inner: self.inner.moved_toward(&target.inner, rate).py()? })
+    }
+
     fn state_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         net_state_dict(py, &self.inner)
     }

@@ -108,6 +108,41 @@ impl RewardNet {
             .map_collect(|&g, &h, &hn, &d| g + gamma * (1.0 - d) * hn - h))
     }
 
+    /// This net moved `rate` of the way toward `target` (a Polyak average): every tensor, and the
+    /// normaliser's mean and variance, become `(1 − rate)·self + rate·target`; the normaliser's count is
+    /// `target`'s. `rate` 1 gives a copy of `target`.
+    pub fn moved_toward(&self, target: &RewardNet, rate: f32) -> Result<RewardNet> {
+        if !(rate > 0.0 && rate <= 1.0) {
+            return Err(config_err!("rate must be in (0, 1], got {rate}"));
+        }
+        if (self.obs_dim, &self.hidden, self.gamma) != (target.obs_dim, &target.hidden, target.gamma) {
+            return Err(config_err!(
+                "cannot average reward nets of different shape: obs_dim {}, hidden {:?}, gamma {} against {}, {:?}, {}",
+                self.obs_dim,
+                self.hidden,
+                self.gamma,
+                target.obs_dim,
+                target.hidden,
+                target.gamma
+            ));
+        }
+        if rate == 1.0 {
+            return Ok(target.clone());
+        }
+        let blend = |own: &mut [f32], other: &[f32]| {
+            own.iter_mut().zip(other).for_each(|(v, &t)| *v += rate * (t - *v));
+        };
+        let mut out = self.clone();
+        for (own, other) in out.params.slices_mut().into_iter().zip(target.params.slices()) {
+            blend(own, other);
+        }
+        for (own, other) in [(&mut out.norm.mean, &target.norm.mean), (&mut out.norm.var, &target.norm.var)] {
+            own.zip_mut_with(other, |v, &t| *v += rate * (t - *v));
+        }
+        out.norm.count = target.norm.count;
+        Ok(out)
+    }
+
     /// Checks width and finiteness of an observation batch named `field`.
     pub fn check_obs(&self, field: &str, obs: &ArrayView2<f32>) -> Result<()> {
         if obs.ncols() != self.obs_dim {
@@ -178,6 +213,36 @@ mod tests {
         for i in 0..2 {
             assert!((f_done[i] - (g[i] - h[i])).abs() < 1e-6);
             assert!((f_live[i] - (g[i] + 0.9 * h_next[i] - h[i])).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn moving_toward_a_net_averages_every_tensor_and_the_normaliser() {
+        let mut own = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        let mut target = RewardNet::new(2, &[4], 0.9, 1, None).expect("valid");
+        own.norm.update(&array![[0.0f32, 1.0], [2.0, 3.0]].view());
+        target.norm.update(&array![[4.0f32, -1.0], [6.0, 5.0], [1.0, 1.0]].view());
+        let moved = own.moved_toward(&target, 0.25).expect("same shape");
+        for ((m, o), t) in moved.params.slices().iter().zip(own.params.slices()).zip(target.params.slices()) {
+            for ((&m, &o), &t) in m.iter().zip(o).zip(t) {
+                assert!((m - (0.75 * o + 0.25 * t)).abs() < 1e-6);
+            }
+        }
+        for j in 0..2 {
+            assert!((moved.norm.mean[j] - (0.75 * own.norm.mean[j] + 0.25 * target.norm.mean[j])).abs() < 1e-6);
+            assert!((moved.norm.var[j] - (0.75 * own.norm.var[j] + 0.25 * target.norm.var[j])).abs() < 1e-5);
+        }
+        assert_eq!(own.moved_toward(&target, 1.0).expect("same shape"), target);
+    }
+
+    #[test]
+    fn moving_toward_needs_the_same_shape_and_a_rate_in_range() {
+        let own = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        assert!(own.moved_toward(&RewardNet::new(2, &[5], 0.9, 0, None).expect("valid"), 0.5).is_err());
+        assert!(own.moved_toward(&RewardNet::new(3, &[4], 0.9, 0, None).expect("valid"), 0.5).is_err());
+        assert!(own.moved_toward(&RewardNet::new(2, &[4], 0.8, 0, None).expect("valid"), 0.5).is_err());
+        for rate in [0.0, -0.1, 1.5, f32::NAN] {
+            assert!(own.moved_toward(&own, rate).is_err());
         }
     }
 

@@ -1,5 +1,7 @@
 """The callbacks on robosuite Lift: short PPO and SAC runs update the net and relabel rewards."""
 
+import pickle
+
 import numpy as np
 import pytest
 from stable_baselines3 import PPO, SAC
@@ -157,3 +159,40 @@ def test_ppo_relabels_the_rollout_with_the_reward_the_policy_is_trained_on(kind)
     done = np.concatenate([r.terminated for r in records]).astype(np.float32)
     expected = learned_reward(trainer, kind, o, o2, done)
     np.testing.assert_allclose(model.rollout_buffer.rewards.reshape(-1), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_sac_trains_on_the_averaged_reward_when_its_rate_is_below_one():
+    env, trainer, expert = lift_setup(3)
+    initial = trainer.reward_net()
+    model = SAC(
+        "MlpPolicy",
+        env,
+        replay_buffer_class=PHIRLReplayBuffer,
+        learning_starts=50,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32, 32]},
+        seed=0,
+    )
+    callback = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=5000, reward_rate=0.5)
+    model.learn(150, callback=callback)
+    rounds = len(callback.history)
+    assert rounds >= 2
+    averaged = callback.policy_reward
+    assert model.replay_buffer.reward_source is averaged
+    batch = model.replay_buffer.sample(16)
+    obs, next_obs = batch.observations.numpy(), batch.next_observations.numpy()
+    done = batch.dones.numpy().ravel()
+    np.testing.assert_allclose(batch.rewards.numpy().ravel(), averaged.shaped(obs, next_obs, done), rtol=1e-5)
+    # Half-way after each round: neither the initial net nor the trainer's current one.
+    for other in (initial, trainer.reward_net()):
+        assert not np.allclose(averaged.shaped(obs, next_obs, done), other.shaped(obs, next_obs, done))
+    restored = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=5000, reward_rate=0.5)
+    restored.load_state(pickle.loads(pickle.dumps(callback.state())))
+    np.testing.assert_array_equal(restored.policy_reward.reward(obs), averaged.reward(obs))
+
+
+def test_a_rate_of_one_trains_the_policy_on_the_trainers_own_reward():
+    _, trainer, expert = lift_setup(4)
+    assert SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100).policy_reward is trainer
+    with pytest.raises(ValueError, match="reward_rate"):
+        SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100, reward_rate=0.0)

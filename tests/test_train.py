@@ -62,6 +62,8 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"shape_warmup": -1}, "shape_warmup"),
         ({"method": "airl", "shape_warmup": 10}, "shape_warmup"),
         ({"disc_log_pi_floor": float("nan")}, "disc_log_pi_floor"),
+        ({"policy_reward_rate": 0.0}, "policy_reward_rate"),
+        ({"policy_reward_rate": 1.5}, "policy_reward_rate"),
     ],
 )
 def test_invalid_run_configs_are_refused_by_name(fields, word):

@@ -19,10 +19,12 @@ def pointlift_net(**kwargs):
 def expected_reward(net, kind, obs, next_obs, terminated):
     f = net.shaped(obs, next_obs, terminated)
     g = net.reward(obs)
-    return {"f": f, "g": g, "f_neg": f - g - np.log1p(np.exp(-g.astype(np.float64)))}[kind]
+    f_neg = f - g - np.log1p(np.exp(-g.astype(np.float64)))
+    f_neg_level = f_neg + 0.1 * net.potential(next_obs)
+    return {"f": f, "g": g, "f_neg": f_neg, "f_neg_level": f_neg_level}[kind]
 
 
-@pytest.mark.parametrize("kind", ["f", "g", "f_neg"])
+@pytest.mark.parametrize("kind", ["f", "g", "f_neg", "f_neg_level"])
 def test_gym_wrapper_emits_the_learned_reward_and_keeps_the_env_reward(kind):
     env, net = pointlift_net(seed=3)
     wrapped = PHIRLReward(env, net, reward=kind)
