@@ -73,8 +73,9 @@ def learned_reward(
 ) -> np.ndarray:
     """The policy's reward for a batch (``RunConfig.reward``).
 
-    ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), or ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
-    (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``).
+    ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
+    (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``), or that plus the potential's level
+    (``"f_neg_level"``: ``+ LEVEL_WEIGHT · h(s')``).
     """
     if kind == "f":
         return source.shaped(obs, next_obs, terminated)
@@ -164,9 +165,10 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: The environment; its observations must be flat vectors of the model's ``obs_dim``.
         reward_model: A fixed learned reward: a :class:`~phirl_gym.RewardNet`, the path of its
             ``reward.safetensors`` file, or a run directory of ``phirl train`` (its ``reward.safetensors``).
-        reward: ``"f"`` (AIRL's shaped training reward), ``"g"`` (the disentangled state reward) or
-            ``"f_neg"`` (``RunConfig.reward``). None: the ``reward`` of the run the model comes from (a
-            run directory, or a model file beside a run's ``config.json``), else ``"f"``.
+        reward: ``"f"`` (AIRL's shaped training reward), ``"g"`` (the disentangled state reward),
+            ``"f_neg"`` or ``"f_neg_level"`` (``RunConfig.reward``). None: the ``reward`` of the run the
+            model comes from (a run directory, or a model file beside a run's ``config.json``), else
+            ``"f"``.
 
     Raises:
         ConfigError: ``reward`` is not a reward kind, or the run's ``config.json`` is unreadable.
@@ -268,7 +270,7 @@ class PHIRLVecReward(VecEnvWrapper):
     Args:
         venv: The vectorised environment.
         source: A live :class:`~phirl_gym.Trainer` (training) or a fixed :class:`~phirl_gym.RewardNet`.
-        reward: ``"f"`` or ``"g"``.
+        reward: A reward kind (:data:`REWARD_KINDS`, ``RunConfig.reward``).
         keep: How many recent steps to keep in :attr:`records`.
         keep_terminal_potential: Treat no step as terminal in ``f``: the potential of the state an episode
             terminates in is kept (``γ h(s')``) rather than zeroed (``RunConfig.keep_terminal_potential``).
