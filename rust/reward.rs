@@ -129,16 +129,13 @@ impl RewardNet {
         if rate == 1.0 {
             return Ok(target.clone());
         }
-        let blend = |own: &mut [f32], other: &[f32]| {
-            own.iter_mut().zip(other).for_each(|(v, &t)| *v += rate * (t - *v));
-        };
+        let toward = |v: &mut f32, t: &f32| *v += rate * (t - *v);
         let mut out = self.clone();
         for (own, other) in out.params.slices_mut().into_iter().zip(target.params.slices()) {
-            blend(own, other);
+            own.iter_mut().zip(other).for_each(|(v, t)| toward(v, t));
         }
-        for (own, other) in [(&mut out.norm.mean, &target.norm.mean), (&mut out.norm.var, &target.norm.var)] {
-            own.zip_mut_with(other, |v, &t| *v += rate * (t - *v));
-        }
+        out.norm.mean.zip_mut_with(&target.norm.mean, toward);
+        out.norm.var.zip_mut_with(&target.norm.var, toward);
         out.norm.count = target.norm.count;
         Ok(out)
     }
