@@ -206,9 +206,20 @@ def param_names(trainer) -> list[str]:
     return [k for k in net_state(trainer) if not k.startswith("obs_")]
 
 
-def assert_same_state(rust: RustTrainer, twin: TorchTrainer, what: str, stepped: str | None = None) -> None:
+def assert_same_state(
+    rust: RustTrainer,
+    twin: TorchTrainer,
+    what: str,
+    stepped: str | None = None,
+    carried: dict[str, np.ndarray] | None = None,
+) -> None:
     """Net tensors and normaliser; with ``stepped`` ("disc_adam" / "shape_adam") also that optimiser's
-    moments, and the parameters under the Adam conditioning rule of the module docstring."""
+    moments, and the parameters under the Adam conditioning rule of the module docstring.
+
+    A caller that checks after every step passes the same ``carried`` dict each time: the parameters'
+    propagated bound then adds up step by step, each step's with that step's ``sqrt(v)`` (a deviation made
+    while an element's gradient was cancelled stays when its gradient grows). Without it, the bound is
+    ``steps`` times the one of the last ``sqrt(v)``."""
     rust_state = rust.state_dict()
     twin_state = twin.state_dict()
     assert list(rust_state) == list(twin_state), f"{what}: tensor names differ"
@@ -243,11 +254,14 @@ def assert_same_state(rust: RustTrainer, twin: TorchTrainer, what: str, stepped:
         )
         for name in params
     }
+    per_call = 1 if carried is not None else steps
     for name in params:
         grad_scale = max(float(np.max(r)) for k, r in root_v.items() if layer_of(k) == layer_of(name))
         propagated = np.minimum(
-            2.0 * lr * steps * 1e-5 * grad_scale / (root_v[name] + cfg.adam_eps), lr * steps
+            2.0 * lr * per_call * 1e-5 * grad_scale / (root_v[name] + cfg.adam_eps), lr * per_call
         )
+        if carried is not None:
+            propagated = carried[name] = carried.get(name, 0.0) + propagated
         a, e = rust_state[name].astype(np.float64), twin_state[name].astype(np.float64)
         err = np.abs(a - e)
         bound = RTOL * np.abs(e) + ATOL_REL * np.max(np.abs(e)) + propagated
@@ -344,6 +358,7 @@ def test_discriminator_steps(dim, hidden, normalize_obs, trains_h, sees_h, tmp_p
         hidden, normalize_obs=normalize_obs, disc_trains_potential=trains_h, disc_sees_potential=sees_h
     )
     rust, twin, rng = synced_pair(dim, cfg, warm_up=False, tmp_dir=tmp_path)
+    carried: dict[str, np.ndarray] = {}
     for step, (n_e, n_p) in enumerate([(40, 31), (64, 64)]):
         expert = random_transitions(rng, n_e, dim, shift=0.5 + step)
         policy = random_transitions(rng, n_p, dim)
@@ -356,7 +371,9 @@ def test_discriminator_steps(dim, hidden, normalize_obs, trains_h, sees_h, tmp_p
         assert list(metrics) == list(twin_metrics)
         for key in twin_metrics:
             assert_close(metrics[key], twin_metrics[key], f"step {step}: {key}")
-        assert_same_state(rust, twin, f"after discriminator step {step}", stepped="disc_adam")
+        assert_same_state(
+            rust, twin, f"after discriminator step {step}", stepped="disc_adam", carried=carried
+        )
     count = rust.state_dict()["obs_count"]
     assert float(np.ravel(count)[0]) == (2 * (40 + 31) + 2 * 128 if normalize_obs else 0.0)
     if not normalize_obs:
@@ -449,13 +466,14 @@ def test_shaping_steps(dim, hidden, tmp_path):
     rust, twin, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
     with_demos(rust, twin, make_demos(rng, dim, MIXED_DEMOS))
     mean_before = rust.state_dict()["obs_mean"].copy()
+    carried: dict[str, np.ndarray] = {}
     for step, indices in enumerate([[0, 1, 2, 3], [5, 2, 4, 1]]):
         metrics = rust.shaping_step(demo_indices=indices)
         twin_metrics = twin.shaping_step(demo_indices=indices)
         assert list(metrics) == list(twin_metrics)
         for key in twin_metrics:
             assert_close(metrics[key], twin_metrics[key], f"step {step}: {key}", atol_rel=1e-5)
-        assert_same_state(rust, twin, f"after shaping step {step}", stepped="shape_adam")
+        assert_same_state(rust, twin, f"after shaping step {step}", stepped="shape_adam", carried=carried)
     np.testing.assert_array_equal(rust.state_dict()["obs_mean"], mean_before)
     np.testing.assert_array_equal(twin.state_dict()["obs_mean"], mean_before)
 
