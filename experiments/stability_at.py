@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=1000, help="count evaluations at multiples of this")
     args = parser.parse_args()
     minima: dict[str, list[float]] = defaultdict(list)
-    for cell in sorted(args.sweep.glob("*/*/*/seed*/cell.json")):
+    for cell in sorted(args.sweep.glob("**/seed*/cell.json")):  # dataset/[variant/]method/seedN
         group = cell.parent.parent.relative_to(args.sweep).as_posix()
         minima[group].append(last_third_minimum(cell.parent / "eval_curve.csv", args.every))
     for group, values in minima.items():
