@@ -27,6 +27,19 @@ def lift_setup(seed=0):
     return PHIRLVecReward(venv, trainer), trainer, expert
 
 
+def small_sac(env):
+    """A small SAC on the PHIRL replay buffer that starts learning after 50 steps."""
+    return SAC(
+        "MlpPolicy",
+        env,
+        replay_buffer_class=PHIRLReplayBuffer,
+        learning_starts=50,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32, 32]},
+        seed=0,
+    )
+
+
 def weights(trainer):
     return {k: v.copy() for k, v in trainer.reward_net().state_dict().items()}
 
@@ -69,15 +82,7 @@ def test_ppo_rounds_update_the_net_and_relabel_the_rollout():
 
 def test_sac_rounds_update_the_net_and_the_buffer_relabels_at_sample_time():
     env, trainer, expert = lift_setup(1)
-    model = SAC(
-        "MlpPolicy",
-        env,
-        replay_buffer_class=PHIRLReplayBuffer,
-        learning_starts=50,
-        batch_size=32,
-        policy_kwargs={"net_arch": [32, 32]},
-        seed=0,
-    )
+    model = small_sac(env)
     callback = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=5000)
     before = weights(trainer)
     model.learn(200, callback=callback)
@@ -164,15 +169,7 @@ def test_ppo_relabels_the_rollout_with_the_reward_the_policy_is_trained_on(kind)
 def test_sac_trains_on_the_averaged_reward_when_its_rate_is_below_one():
     env, trainer, expert = lift_setup(3)
     initial = trainer.reward_net()
-    model = SAC(
-        "MlpPolicy",
-        env,
-        replay_buffer_class=PHIRLReplayBuffer,
-        learning_starts=50,
-        batch_size=32,
-        policy_kwargs={"net_arch": [32, 32]},
-        seed=0,
-    )
+    model = small_sac(env)
     callback = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=5000, reward_rate=0.5)
     model.learn(150, callback=callback)
     rounds = len(callback.history)
