@@ -62,6 +62,18 @@ class RewardNet:
         """Disentangled reward ``g(ŝ)``: ``(N, obs_dim)`` -> ``(N,)``."""
     def potential(self, obs: _ArrayLike) -> _F32:
         """Potential ``h(ŝ)``: ``(N, obs_dim)`` -> ``(N,)``."""
+    def clipped_potential(self, obs: _ArrayLike) -> _F32:
+        """``h`` of each row clipped, per dimension, to :attr:`demo_range` (``potential`` without one)."""
+    @property
+    def demo_range(self) -> tuple[_F32, _F32] | None:
+        """Per-dimension ``(low, high)`` of the demonstrations' states, or None (saved with the net)."""
+    def with_demo_range(self, states: _ArrayLike) -> RewardNet:
+        """A copy whose :attr:`demo_range` is the per-dimension min and max of ``states`` ``(N, obs_dim)``.
+
+        Raises:
+            ShapeError: ``states`` is not ``(N, obs_dim)``.
+            InvalidValueError: ``states`` is empty or holds NaN or Inf.
+        """
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """Shaped reward ``f``: obs and next_obs ``(N, obs_dim)``, terminated ``(N,)`` (bool or 0/1)."""
     def moved_toward(self, target: RewardNet, rate: float) -> RewardNet:
@@ -198,6 +210,18 @@ class Trainer:
         """``g`` of the current net, without taking a snapshot."""
     def potential(self, obs: _ArrayLike) -> _F32:
         """``h`` of the current net."""
+    def clipped_potential(self, obs: _ArrayLike) -> _F32:
+        """``h`` of each row clipped, per dimension, to :attr:`demo_range` (``potential`` without one)."""
+    @property
+    def demo_range(self) -> tuple[_F32, _F32] | None:
+        """Per-dimension ``(low, high)`` of the demo states, or None; kept by snapshots and files."""
+    def set_demo_range(self, states: _ArrayLike) -> None:
+        """Set :attr:`demo_range` to the per-dimension min and max of ``states`` ``(N, obs_dim)``.
+
+        Raises:
+            ShapeError: ``states`` is not ``(N, obs_dim)``.
+            InvalidValueError: ``states`` is empty or holds NaN or Inf.
+        """
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """``f`` of the current net."""
     def state_dict(self) -> dict[str, npt.NDArray[np.floating]]:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -135,6 +136,7 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     )
     if checkpoint is None:
         trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
+        trainer.set_demo_range(np.concatenate([demos.expert.obs, demos.expert.next_obs]))
     else:
         trainer = Trainer.load(checkpoint.trainer_path)
     trainer.add_annotated_demos(demos.annotated)

@@ -156,6 +156,19 @@ class Trainer(abc.ABC):
         """``h`` of the current net."""
 
     @abc.abstractmethod
+    def clipped_potential(self, obs: npt.ArrayLike) -> _F32:
+        """``h`` of each row clipped, per dimension, to :attr:`demo_range` (``potential`` without one)."""
+
+    @property
+    @abc.abstractmethod
+    def demo_range(self) -> tuple[_F32, _F32] | None:
+        """Per-dimension ``(low, high)`` of the demonstrations' states, or None."""
+
+    @abc.abstractmethod
+    def set_demo_range(self, states: npt.ArrayLike) -> None:
+        """Set :attr:`demo_range` to the per-dimension min and max of ``states`` ``(N, obs_dim)``."""
+
+    @abc.abstractmethod
     def shaped(self, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike) -> _F32:
         """``f`` of the current net."""
 

@@ -74,19 +74,22 @@ def learned_reward(
     """The policy's reward for a batch (``RunConfig.reward``).
 
     ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
-    (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``), or that plus the potential's level
-    (``"f_neg_level"``: ``+ LEVEL_WEIGHT · h(s')``).
+    (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``), or that with ``h`` taken at states clipped to the
+    demonstrations' range, plus the potential's level (``"f_neg_level"``: ``log σ(g) + γ ĥ(s') − ĥ(s) +
+    LEVEL_WEIGHT · ĥ(s')``, ``ĥ = clipped_potential``).
     """
     if kind == "f":
         return source.shaped(obs, next_obs, terminated)
     if kind == "g":
         return source.reward(obs)
-    if kind in ("f_neg", "f_neg_level"):
+    if kind == "f_neg":
         g = source.reward(obs)
-        f_neg = source.shaped(obs, next_obs, terminated) - g - np.logaddexp(0.0, -g)
-        if kind == "f_neg_level":
-            f_neg = f_neg + LEVEL_WEIGHT * source.potential(next_obs)
-        return f_neg.astype(np.float32)
+        return (source.shaped(obs, next_obs, terminated) - g - np.logaddexp(0.0, -g)).astype(np.float32)
+    if kind == "f_neg_level":
+        g, h, h_next = source.reward(obs), source.clipped_potential(obs), source.clipped_potential(next_obs)
+        gamma = source.gamma if isinstance(source, RewardNet) else source.config.gamma
+        live = 1.0 - np.asarray(terminated, np.float32)
+        return (-np.logaddexp(0.0, -g) + gamma * live * h_next - h + LEVEL_WEIGHT * h_next).astype(np.float32)
     raise ValueError(f"reward kind must be one of {REWARD_KINDS}, got {kind!r}")
 
 

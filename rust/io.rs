@@ -1,7 +1,8 @@
 //! safetensors files: a reward net (`phirl_gym.reward_net`) or a whole trainer (`phirl_gym.trainer`).
 //!
 //! Tensor names follow a torch `nn.Sequential` state dict (`reward.0.weight`, ..., `potential.0.weight`,
-//! ..., `obs_mean`, `obs_var`); metadata holds `format`, `format_version`, `gamma`, `hidden`, `obs_dim` and
+//! ..., `obs_mean`, `obs_var`, and `demo_low`, `demo_high` once the net has a demonstrations' range);
+//! metadata holds `format`, `format_version`, `gamma`, `hidden`, `obs_dim` and
 //! `obs_keys`. Trainer files add `obs_count`, the Adam moments (`disc_adam.m.<name>`, `disc_adam.v.<name>`,
 //! `shape_adam.m.<name>`, `shape_adam.v.<name>`) and metadata for the config (`trainer_config`: the core
 //! fields of `TrainerConfig` as a JSON object, see `TrainerConfig::to_json`), Adam steps, RNG and rounds.
@@ -18,7 +19,7 @@ use safetensors::SafeTensorError;
 use crate::error::{CoreError, Result};
 use crate::file_err;
 use crate::nn::RunningNorm;
-use crate::reward::{NetParams, RewardNet};
+use crate::reward::{NetParams, RewardNet, StateRange};
 use crate::trainer::{Optimizer, Trainer, TrainerConfig};
 
 pub const FORMAT_VERSION: u32 = 1;
@@ -58,6 +59,11 @@ fn net_tensors(net: &RewardNet) -> Vec<OwnedTensor> {
         vec![net.obs_dim],
         net.norm.var.as_slice().unwrap_or(&net.norm.var.to_vec()),
     ));
+    if let Some(range) = &net.demo_range {
+        for (name, bound) in [("demo_low", &range.low), ("demo_high", &range.high)] {
+            out.push(f32_tensor(name.into(), vec![net.obs_dim], &bound.to_vec()));
+        }
+    }
     out
 }
 
@@ -255,7 +261,25 @@ fn net_from_parsed(file: &Parsed, formats: &[&str]) -> Result<RewardNet> {
         return Err(file_err!("{}: tensor 'obs_var' has negative entries", file.source));
     }
     net.norm = RunningNorm { mean: Array1::from(mean), var: Array1::from(var), count: 0.0 };
+    net.demo_range = demo_range_from_parsed(file, obs_dim)?;
     Ok(net)
+}
+
+/// The demonstrations' range: both tensors or neither (a net without one).
+fn demo_range_from_parsed(file: &Parsed, obs_dim: usize) -> Result<Option<StateRange>> {
+    let has = |name: &str| file.tensors.tensor(name).is_ok();
+    match (has("demo_low"), has("demo_high")) {
+        (false, false) => Ok(None),
+        (true, true) => {
+            let low = Array1::from(file.floats("demo_low", &[obs_dim])?);
+            let high = Array1::from(file.floats("demo_high", &[obs_dim])?);
+            if low.iter().zip(&high).any(|(lo, hi)| lo > hi) {
+                return Err(file_err!("{}: tensor 'demo_low' exceeds 'demo_high'", file.source));
+            }
+            Ok(Some(StateRange { low, high }))
+        }
+        _ => Err(file_err!("{}: tensors 'demo_low' and 'demo_high' must come together", file.source)),
+    }
 }
 
 /// Reads a reward net from a reward-net or trainer file; `source` names it in errors.
@@ -325,6 +349,28 @@ mod tests {
         assert_eq!(back.norm.mean, net.norm.mean);
         assert_eq!(back.obs_keys, net.obs_keys);
         assert_eq!(back.hidden, net.hidden);
+        assert_eq!(back.demo_range, None);
+        net.set_demo_range(&ndarray::array![[0.0f32, 1.0, 2.0, 3.0, 4.0], [1.0, 0.0, 2.0, 5.0, -4.0]].view())
+            .expect("ok");
+        let back = net_from_bytes(&net_to_bytes(&net).expect("ok"), "mem").expect("ok");
+        assert_eq!(back.demo_range, net.demo_range);
+    }
+
+    #[test]
+    fn a_half_or_inverted_demo_range_is_an_error_naming_the_file() {
+        let mut net = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        net.set_demo_range(&ndarray::array![[0.0f32, 1.0], [1.0, 2.0]].view()).expect("ok");
+        let mut inverted = net.clone();
+        if let Some(range) = inverted.demo_range.as_mut() {
+            std::mem::swap(&mut range.low, &mut range.high);
+        }
+        let text =
+            format!("{:?}", net_from_bytes(&net_to_bytes(&inverted).expect("ok"), "bad.st").expect_err("inverted"));
+        assert!(text.contains("bad.st") && text.contains("demo_low"), "{text}");
+        let tensors: Vec<OwnedTensor> = net_tensors(&net).into_iter().filter(|t| t.name != "demo_high").collect();
+        let half = serialize(&tensors, net_metadata(&net, NET_FORMAT)).expect("ok");
+        let text = format!("{:?}", net_from_bytes(&half, "half.st").expect_err("half"));
+        assert!(text.contains("half.st") && text.contains("together"), "{text}");
     }
 
     #[test]

@@ -110,23 +110,37 @@ fn net_state_dict<'py>(py: Python<'py>, net: &CoreRewardNet) -> PyResult<Bound<'
     Ok(dict)
 }
 
-/// g, h and f on numpy input, shared by RewardNet and Trainer.
-fn eval_reward<'py>(
+/// Which head of the net [`eval_head`] evaluates.
+#[derive(Clone, Copy)]
+enum Head {
+    Reward,
+    Potential,
+    ClippedPotential,
+}
+
+/// g, h or the clipped h on numpy input, shared by RewardNet and Trainer.
+fn eval_head<'py>(
     py: Python<'py>,
     net: &CoreRewardNet,
     obs: &Bound<'py, PyAny>,
-    potential: bool,
+    head: Head,
 ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
     let obs = matrix(obs, "obs")?;
-    let run = || {
-        if potential {
-            net.potential(&obs.view())
-        } else {
-            net.reward(&obs.view())
-        }
+    let run = || match head {
+        Head::Reward => net.reward(&obs.view()),
+        Head::Potential => net.potential(&obs.view()),
+        Head::ClippedPotential => net.clipped_potential(&obs.view()),
     };
     let out = if obs.nrows() >= DETACH_MIN_ROWS { py.detach(run) } else { run() };
     Ok(out.py()?.into_pyarray(py))
+}
+
+/// A demonstrations' range as numpy `(low, high)`.
+type RangeArrays<'py> = (Bound<'py, numpy::PyArray1<f32>>, Bound<'py, numpy::PyArray1<f32>>);
+
+/// The net's demonstrations' range as `(low, high)`, or None.
+fn demo_range<'py>(py: Python<'py>, net: &CoreRewardNet) -> Option<RangeArrays<'py>> {
+    net.demo_range.as_ref().map(|r| (r.low.clone().into_pyarray(py), r.high.clone().into_pyarray(py)))
 }
 
 fn eval_shaped<'py>(
@@ -191,11 +205,31 @@ impl RewardNet {
     }
 
     fn reward<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
-        eval_reward(py, &self.inner, obs, false)
+        eval_head(py, &self.inner, obs, Head::Reward)
     }
 
     fn potential<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
-        eval_reward(py, &self.inner, obs, true)
+        eval_head(py, &self.inner, obs, Head::Potential)
+    }
+
+    fn clipped_potential<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_head(py, &self.inner, obs, Head::ClippedPotential)
+    }
+
+    #[getter]
+    fn demo_range<'py>(&self, py: Python<'py>) -> Option<RangeArrays<'py>> {
+        demo_range(py, &self.inner)
+    }
+
+    fn with_demo_range(&self, states: &Bound<'_, PyAny>) -> PyResult<RewardNet> {
+        let states = matrix(states, "states")?;
+        let mut inner = self.inner.clone();
+        inner.set_demo_range(&states.view()).py()?;
+        Ok(RewardNet { inner })
     }
 
     fn shaped<'py>(
@@ -486,11 +520,29 @@ impl Trainer {
     }
 
     fn reward<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
-        eval_reward(py, &self.inner.net, obs, false)
+        eval_head(py, &self.inner.net, obs, Head::Reward)
     }
 
     fn potential<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
-        eval_reward(py, &self.inner.net, obs, true)
+        eval_head(py, &self.inner.net, obs, Head::Potential)
+    }
+
+    fn clipped_potential<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_head(py, &self.inner.net, obs, Head::ClippedPotential)
+    }
+
+    #[getter]
+    fn demo_range<'py>(&self, py: Python<'py>) -> Option<RangeArrays<'py>> {
+        demo_range(py, &self.inner.net)
+    }
+
+    fn set_demo_range(&mut self, states: &Bound<'_, PyAny>) -> PyResult<()> {
+        let states = matrix(states, "states")?;
+        self.inner.net.set_demo_range(&states.view()).py()
     }
 
     fn shaped<'py>(

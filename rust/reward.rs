@@ -41,7 +41,14 @@ impl NetParams {
     }
 }
 
-/// Reward MLP `g`, potential MLP `h` and the input normaliser.
+/// The per-dimension range of the demonstrations' states (raw, not normalised).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StateRange {
+    pub low: Array1<f32>,
+    pub high: Array1<f32>,
+}
+
+/// Reward MLP `g`, potential MLP `h`, the input normaliser and, once set, the demonstrations' range.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RewardNet {
     pub obs_dim: usize,
@@ -50,6 +57,7 @@ pub struct RewardNet {
     pub obs_keys: Option<Vec<String>>,
     pub params: NetParams,
     pub norm: RunningNorm,
+    pub demo_range: Option<StateRange>,
 }
 
 impl RewardNet {
@@ -66,7 +74,32 @@ impl RewardNet {
             obs_keys,
             params: NetParams { reward, potential },
             norm: RunningNorm::new(obs_dim),
+            demo_range: None,
         })
+    }
+
+    /// Sets [`Self::demo_range`] to the per-dimension minimum and maximum of the rows of `states`.
+    pub fn set_demo_range(&mut self, states: &ArrayView2<f32>) -> Result<()> {
+        self.check_obs("states", states)?;
+        if states.nrows() == 0 {
+            return Err(value_err!("states must hold at least one row"));
+        }
+        let fold = |init: f32, pick: fn(f32, f32) -> f32| states.fold_axis(ndarray::Axis(0), init, |&a, &b| pick(a, b));
+        self.demo_range =
+            Some(StateRange { low: fold(f32::INFINITY, f32::min), high: fold(f32::NEG_INFINITY, f32::max) });
+        Ok(())
+    }
+
+    /// `h(ŝ)` of each row clipped, per dimension, to [`Self::demo_range`]: flat beyond the demonstrated
+    /// range, where `h` was never fitted. Without a range it is [`Self::potential`].
+    pub fn clipped_potential(&self, obs: &ArrayView2<f32>) -> Result<Array1<f32>> {
+        let Some(range) = &self.demo_range else { return self.potential(obs) };
+        self.check_obs("obs", obs)?;
+        let mut clipped = obs.to_owned();
+        for mut row in clipped.rows_mut() {
+            ndarray::Zip::from(&mut row).and(&range.low).and(&range.high).for_each(|v, &lo, &hi| *v = v.clamp(lo, hi));
+        }
+        Ok(self.params.potential.forward(&self.normalize(&clipped.view()).view()))
     }
 
     pub fn normalize(&self, obs: &ArrayView2<f32>) -> Array2<f32> {
@@ -109,8 +142,8 @@ impl RewardNet {
     }
 
     /// This net moved `rate` of the way toward `target` (a Polyak average): every tensor, and the
-    /// normaliser's mean and variance, become `(1 − rate)·self + rate·target`; the normaliser's count is
-    /// `target`'s. `rate` 1 gives a copy of `target`.
+    /// normaliser's mean and variance, become `(1 − rate)·self + rate·target`; the normaliser's count and
+    /// the demonstrations' range are `target`'s. `rate` 1 gives a copy of `target`.
     pub fn moved_toward(&self, target: &RewardNet, rate: f32) -> Result<RewardNet> {
         if !(rate > 0.0 && rate <= 1.0) {
             return Err(config_err!("rate must be in (0, 1], got {rate}"));
@@ -137,6 +170,7 @@ impl RewardNet {
         out.norm.mean.zip_mut_with(&target.norm.mean, toward);
         out.norm.var.zip_mut_with(&target.norm.var, toward);
         out.norm.count = target.norm.count;
+        out.demo_range = target.demo_range.clone();
         Ok(out)
     }
 
@@ -241,6 +275,32 @@ mod tests {
         for rate in [0.0, -0.1, 1.5, f32::NAN] {
             assert!(own.moved_toward(&own, rate).is_err());
         }
+    }
+
+    #[test]
+    fn the_clipped_potential_is_flat_beyond_the_demonstrated_range() {
+        let mut net = RewardNet::new(2, &[8], 0.9, 0, None).expect("valid");
+        let obs = array![[0.5f32, 3.0], [-2.0, 0.25], [0.0, 1.0]];
+        assert_eq!(net.clipped_potential(&obs.view()).expect("ok"), net.potential(&obs.view()).expect("ok"));
+        net.set_demo_range(&array![[0.0f32, 1.0], [1.0, 0.0], [0.25, 0.5]].view()).expect("ok");
+        let range = net.demo_range.clone().expect("set");
+        assert_eq!((range.low, range.high), (array![0.0f32, 0.0], array![1.0f32, 1.0]));
+        let inside = array![[0.5f32, 1.0], [0.0, 0.25], [0.0, 1.0]];
+        assert_eq!(net.clipped_potential(&obs.view()).expect("ok"), net.potential(&inside.view()).expect("ok"));
+        let mut target = RewardNet::new(2, &[8], 0.9, 1, None).expect("valid");
+        assert_eq!(target.moved_toward(&net, 0.5).expect("same shape").demo_range, net.demo_range);
+        target.set_demo_range(&array![[3.0f32, 3.0]].view()).expect("ok");
+        assert_eq!(net.moved_toward(&target, 0.5).expect("same shape").demo_range, target.demo_range);
+    }
+
+    #[test]
+    fn a_demo_range_needs_finite_rows_of_the_net_s_width() {
+        let mut net = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        assert!(net.set_demo_range(&Array2::<f32>::zeros((0, 2)).view()).is_err());
+        assert!(net.set_demo_range(&array![[1.0f32, 2.0, 3.0]].view()).is_err());
+        assert!(net.set_demo_range(&array![[f32::NAN, 2.0]].view()).is_err());
+        assert_eq!(net.demo_range, None);
+        assert!(net.clipped_potential(&array![[1.0f32]].view()).is_err());
     }
 
     #[test]

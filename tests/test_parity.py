@@ -293,6 +293,31 @@ def test_g_h_f_match(dim, hidden, tmp_path):
         assert_close(snapshot.shaped(obs, next_obs, terminated), expect_f, f"{name} snapshot f")
 
 
+@pytest.mark.parametrize(("dim", "hidden"), NETS, ids=NET_IDS)
+def test_clipped_potential_matches_and_the_range_is_kept(dim, hidden, tmp_path):
+    rust, twin, rng = synced_pair(dim, config(hidden), warm_up=True, tmp_dir=tmp_path)
+    assert rust.demo_range is None and twin.demo_range is None
+    states = random_obs(rng, 40, dim)
+    for trainer in (rust, twin):
+        trainer.set_demo_range(states)
+    obs = 3 * random_obs(rng, 97, dim)  # most rows beyond the range
+    expect = twin.potential(np.clip(obs, states.min(axis=0), states.max(axis=0)))
+    assert not np.allclose(expect, twin.potential(obs))
+    twin.save(tmp_path / "torch.safetensors")
+    sources = {
+        "rust": rust,
+        "torch": twin,
+        "rust snapshot": rust.reward_net(),
+        "torch snapshot": twin.reward_net(),
+        "torch file": RewardNet.load(tmp_path / "torch.safetensors"),
+        "torch file in torch": TorchTrainer.load(tmp_path / "torch.safetensors"),
+    }
+    for name, source in sources.items():
+        assert_close(source.clipped_potential(obs), expect, name)
+        np.testing.assert_array_equal(source.demo_range[0], states.min(axis=0), err_msg=name)
+        np.testing.assert_array_equal(source.demo_range[1], states.max(axis=0), err_msg=name)
+
+
 # -------------------------------------------------------------------------------- discriminator
 
 
@@ -636,6 +661,10 @@ def bad_calls(dim: int, demo: AnnotatedDemo, wide: AnnotatedDemo) -> dict[str, C
         "obs of another width": lambda t: t.reward(obs[:, 1:]),
         "1-D obs": lambda t: t.potential(obs[0]),
         "NaN obs": lambda t: t.reward(nan),
+        "NaN clipped obs": lambda t: t.clipped_potential(nan),
+        "empty demo range": lambda t: t.set_demo_range(obs[:0]),
+        "NaN demo range": lambda t: t.set_demo_range(nan),
+        "demo range of another width": lambda t: t.set_demo_range(obs[:, 1:]),
         "NaN next_obs": lambda t: t.shaped(obs, nan, np.zeros(5)),
         "unconvertible obs": lambda t: t.reward([["a", "b"]]),
         "mismatched lengths": lambda t: t.shaped(obs, obs[:4], np.zeros(5)),

@@ -208,3 +208,19 @@ def test_airl_trains_its_potential_with_the_discriminator_whatever_the_grid_says
     assert airl.disc_trains_potential and airl.disc_sees_potential
     assert not phirl.disc_trains_potential and not phirl.disc_sees_potential
     assert airl.label_smoothing == phirl.label_smoothing == 0.2
+
+
+def test_a_run_s_reward_keeps_the_range_of_its_demonstrations(tiny_data, tmp_path):
+    """The range ``f_neg_level`` clips ``h`` to is the expert transitions' (held states included), and
+    the run's saved reward keeps it."""
+    from phirl_gym import RewardNet
+    from phirl_gym.train import _build, resolve, train
+
+    fields = {"terminate_on_success": False, "hold_success": True, "reward": "f_neg_level"}
+    config = resolve(tiny_run(tiny_data, timesteps=100, eval_every=0, **fields))
+    expert = _build(config, tmp_path / "b", checkpoint=None).phirl.expert
+    states = np.concatenate([expert.obs, expert.next_obs])
+    run = train(config, tmp_path / "r", progress=False)
+    low, high = RewardNet.load(run / "reward.safetensors").demo_range
+    np.testing.assert_array_equal(low, states.min(axis=0))
+    np.testing.assert_array_equal(high, states.max(axis=0))

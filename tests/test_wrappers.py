@@ -16,17 +16,32 @@ def pointlift_net(**kwargs):
     return env, RewardNet(env.observation_space.shape[0], hidden=(16, 16), obs_keys=keys, **kwargs)
 
 
+def clipped_h(net, states):
+    """``h`` at ``states`` clipped to the net's demonstrations' range, computed here."""
+    low, high = (-np.inf, np.inf) if net.demo_range is None else net.demo_range
+    return net.potential(np.clip(states, low, high))
+
+
 def expected_reward(net, kind, obs, next_obs, terminated):
     f = net.shaped(obs, next_obs, terminated)
     g = net.reward(obs)
-    f_neg = f - g - np.log1p(np.exp(-g.astype(np.float64)))
-    f_neg_level = f_neg + 0.1 * net.potential(next_obs)
+    log_sigmoid = -np.log1p(np.exp(-g.astype(np.float64)))
+    f_neg = f - g + log_sigmoid
+    h, h_next = clipped_h(net, obs), clipped_h(net, next_obs)
+    f_neg_level = log_sigmoid + net.gamma * (1 - terminated) * h_next - h + 0.1 * h_next
     return {"f": f, "g": g, "f_neg": f_neg, "f_neg_level": f_neg_level}[kind]
+
+
+def narrow_range(net, env):
+    """``net`` with a demonstrations' range narrower than the states ``env`` visits."""
+    states = np.stack([env.reset(seed=s)[0] for s in range(3)])
+    return net.with_demo_range(states)
 
 
 @pytest.mark.parametrize("kind", ["f", "g", "f_neg", "f_neg_level"])
 def test_gym_wrapper_emits_the_learned_reward_and_keeps_the_env_reward(kind):
     env, net = pointlift_net(seed=3)
+    net = narrow_range(net, env)
     wrapped = PHIRLReward(env, net, reward=kind)
     obs, _ = wrapped.reset(seed=0)
     raw = gym.make("phirl_gym/PointLift-v0")

@@ -336,6 +336,21 @@ class TorchTrainer:
         x = self._tensor(inputs.observations(obs, "obs", self.obs_dim))
         return _numpy(self.net.h(self.net.normalize(x)))
 
+    def clipped_potential(self, obs: npt.ArrayLike) -> _F32:
+        """``h`` of each row clipped, per dimension, to :attr:`demo_range` (``potential`` without one)."""
+        x = inputs.observations(obs, "obs", self.obs_dim)
+        demo_range = self.demo_range
+        return self.potential(x if demo_range is None else np.clip(x, *demo_range))
+
+    @property
+    def demo_range(self) -> tuple[_F32, _F32] | None:
+        """Per-dimension ``(low, high)`` of the demonstrations' states, or None (kept by the core)."""
+        return self.core.demo_range
+
+    def set_demo_range(self, states: npt.ArrayLike) -> None:
+        """Set :attr:`demo_range` to the per-dimension min and max of ``states`` ``(N, obs_dim)``."""
+        self.core.set_demo_range(states)
+
     @torch.no_grad()
     def shaped(self, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike) -> _F32:
         """``f`` of the current net; ``terminated`` ``(N,)`` bool or 0/1."""
