@@ -204,7 +204,8 @@ class RunConfig:
     online_every: int | None = None
     """PHIRL's optional online step (Algorithm 1, line 10): every this many env steps the policy plays
     ``online_rollouts`` episodes in a separate env, simulated annotators label them from the env's oracle
-    progress, and they join the annotated demos; 0: off (method phirl only)."""
+    progress, and they join the annotated demos; 0: off. AIRL, with nothing to annotate for, resolves it to
+    0 (its ``config.json`` says so), so one grid can set it for every method."""
     online_rollouts: int = 1
     """Episodes annotated at each online step."""
 
@@ -218,6 +219,8 @@ class RunConfig:
         """
         self._check_choices()
         loop = {name: value for name, value in DEFAULT_RUN[self.env].items() if getattr(self, name) is None}
+        if self.method == "airl":  # nothing to annotate for: one grid can set the step for every method
+            loop["online_every"] = 0
         return dataclasses.replace(
             self,
             **loop,
@@ -271,8 +274,6 @@ class RunConfig:
             )
         if self.method == "airl" and self.shape_warmup:
             raise ConfigError("shape_warmup: the warm-up fits PHIRL's progress shaping; AIRL has none")
-        if self.method == "airl" and resolved.online_every:
-            raise ConfigError("online_every: the online step annotates for PHIRL's shaping; AIRL has none")
 
     def _check_choices(self) -> None:
         for name, allowed in _CHOICES.items():

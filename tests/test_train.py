@@ -57,7 +57,6 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"annotations": ""}, "annotations"),
         ({"online_every": -1}, "online_every"),
         ({"online_rollouts": 0}, "online_rollouts"),
-        ({"method": "airl", "online_every": 100}, "online_every"),
         ({"hold_success": True}, "hold_success"),
         ({"shape_warmup": -1}, "shape_warmup"),
         ({"method": "airl", "shape_warmup": 10}, "shape_warmup"),
@@ -199,6 +198,13 @@ def test_the_warm_up_shapes_the_fresh_trainer_before_any_round(tiny_data, tmp_pa
     for steps in (0, 25):
         run = _build(resolve(tiny_run(tiny_data, shape_warmup=steps)), tmp_path, checkpoint=None)
         assert run.trainer.adam_steps == (0, steps) and run.trainer.n_rounds == 0
+
+
+def test_airl_runs_no_online_step_whatever_the_grid_says():
+    fields = {"online_every": 100, "online_rollouts": 2}
+    assert config(method="airl", **fields).resolved().online_every == 0
+    assert config(method="phirl", **fields).resolved().online_every == 100
+    config(method="airl", **fields).validate()
 
 
 def test_airl_trains_its_potential_with_the_discriminator_whatever_the_grid_says():
