@@ -23,7 +23,8 @@ from stable_baselines3 import PPO, SAC
 from phirl_gym.data import atomic_path
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
-from phirl_gym.run_files import read_run_config
+from phirl_gym.run_files import read_run_config, run_choice
+from phirl_gym.settings import CHOICES
 
 
 def evaluate_policy(
@@ -103,21 +104,22 @@ def evaluate_run(
     """
     run_dir = Path(run)
     config = read_run_config(run_dir)
-    algo = SAC if config["algo"] == "sac" else PPO
+    algo_name, env_name, method = (
+        run_choice(config, run_dir, name, CHOICES[name]) for name in ("algo", "env", "method")
+    )
+    algo = SAC if algo_name == "sac" else PPO
     policy_path = run_dir / "policy.zip"
     if not policy_path.exists():
         raise ConfigError(f"{run_dir}: no policy.zip (has the run finished?)")
     model = algo.load(policy_path, device="cpu")
     env_horizon = horizon if horizon is not None else config.get("horizon")
     kwargs = {} if env_horizon is None else {"horizon": env_horizon}
-    env = gym.make(ENV_IDS[config["env"]], **kwargs)
+    env = gym.make(ENV_IDS[env_name], **kwargs)
     try:
         result = evaluate_policy(model, env, episodes=episodes, seed=seed, horizon=env_horizon)
     finally:
         env.close()
-    result.update(
-        {"run": str(run_dir), "method": config["method"], "algo": config["algo"], "env": config["env"]}
-    )
+    result.update({"run": str(run_dir), "method": method, "algo": algo_name, "env": env_name})
     with atomic_path(run_dir / "eval.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2))
     return result

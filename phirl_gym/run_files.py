@@ -33,4 +33,23 @@ def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
-__all__ = ["CONFIG_FILE", "REWARD_FILE", "read_run_config"]
+def run_choice(
+    config: dict[str, Any],
+    run_dir: str | os.PathLike[str],
+    name: str,
+    choices: tuple[str, ...],
+    default: str | None = None,
+) -> str:
+    """Field ``name`` of a run's stored config, which must be one of ``choices`` (``default`` when absent).
+
+    Raises:
+        ConfigError: The field is missing without a default, or not one of ``choices`` (naming the file).
+    """
+    value = config.get(name, default)
+    if value not in choices:
+        got = "missing" if name not in config else f"got {value!r}"
+        raise ConfigError(f"{Path(run_dir) / CONFIG_FILE}: {name} must be one of {list(choices)}, {got}")
+    return value
+
+
+__all__ = ["CONFIG_FILE", "REWARD_FILE", "read_run_config", "run_choice"]

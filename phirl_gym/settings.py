@@ -104,7 +104,8 @@ _LOWEST = {
     "checkpoint_every": 0,
     "torch_threads": 1,
 }
-_CHOICES = {
+#: The allowed values of the RunConfig fields that take one of a few.
+CHOICES: dict[str, tuple[str, ...]] = {
     "env": tuple(ENV_IDS),
     "method": ("phirl", "airl"),
     "algo": ("sac", "ppo"),
@@ -276,7 +277,7 @@ class RunConfig:
             raise ConfigError("shape_warmup: the warm-up fits PHIRL's progress shaping; AIRL has none")
 
     def _check_choices(self) -> None:
-        for name, allowed in _CHOICES.items():
+        for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
 
@@ -301,4 +302,4 @@ def _plain(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-__all__ = ["DEFAULT_ALGO", "DEFAULT_RUN", "DEFAULT_TRAINER", "LOG_PI_MODES", "RunConfig"]
+__all__ = ["CHOICES", "DEFAULT_ALGO", "DEFAULT_RUN", "DEFAULT_TRAINER", "LOG_PI_MODES", "RunConfig"]

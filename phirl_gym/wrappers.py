@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from phirl_gym._core import RewardNet
 from phirl_gym.errors import ConfigError, ShapeError
-from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config
+from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config, run_choice
 from phirl_gym.trainer import Trainer
 
 #: The reward a policy is trained on (``RunConfig.reward``).
@@ -137,12 +137,7 @@ def run_reward_kind(config: dict[str, Any], run_dir: str | os.PathLike[str]) -> 
     Raises:
         ConfigError: It is not a reward kind (naming the run's ``config.json``).
     """
-    kind = config.get("reward", "f")
-    if kind not in REWARD_KINDS:
-        raise ConfigError(
-            f"{Path(run_dir) / CONFIG_FILE}: reward must be one of {REWARD_KINDS}, got {kind!r}"
-        )
-    return kind
+    return run_choice(config, run_dir, "reward", REWARD_KINDS, default="f")  # type: ignore[return-value]
 
 
 class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):

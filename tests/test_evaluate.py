@@ -96,3 +96,21 @@ def test_cli_compare_prints_both_runs_and_refuses_unevaluated_runs(tmp_path, cap
     (tmp_path / "c").mkdir()
     assert main(["compare", str(tmp_path / "a"), str(tmp_path / "c")]) == 2
     assert "no eval.json" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        ({"env": "pointlift", "method": "phirl"}, "algo must be one of \\['sac', 'ppo'\\], missing"),
+        ({"algo": "dqn", "env": "pointlift", "method": "phirl"}, "algo must be one of .*got 'dqn'"),
+        ({"algo": "sac", "env": "mujoco", "method": "phirl"}, "env must be one of"),
+        ({"algo": "sac", "env": "pointlift"}, "method must be one of"),
+    ],
+)
+def test_a_run_whose_config_lacks_a_field_is_refused_naming_the_file(tmp_path, config, message):
+    from phirl_gym.errors import ConfigError
+    from phirl_gym.evaluate import evaluate_run
+
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ConfigError, match=f"config.json: {message}"):
+        evaluate_run(tmp_path)
