@@ -95,10 +95,10 @@ impl RewardNet {
     pub fn clipped_potential(&self, obs: &ArrayView2<f32>) -> Result<Array1<f32>> {
         let Some(range) = &self.demo_range else { return self.potential(obs) };
         self.check_obs("obs", obs)?;
-        let mut clipped = obs.to_owned();
-        for mut row in clipped.rows_mut() {
-            ndarray::Zip::from(&mut row).and(&range.low).and(&range.high).for_each(|v, &lo, &hi| *v = v.clamp(lo, hi));
-        }
+        let clipped = ndarray::Zip::from(obs)
+            .and_broadcast(&range.low)
+            .and_broadcast(&range.high)
+            .map_collect(|&v, &lo, &hi| v.clamp(lo, hi));
         Ok(self.params.potential.forward(&self.normalize(&clipped.view()).view()))
     }
 
