@@ -22,6 +22,10 @@ _ArrayLike = npt.ArrayLike
 
 FORMAT_VERSION: int
 """Version of the safetensors model format this build writes and reads."""
+REWARD_KINDS: list[str]
+"""The rewards a policy can be trained on (``RunConfig.reward``): ``f``, ``g``, ``f_neg``, ``f_neg_level``."""
+LEVEL_WEIGHT: float
+"""Weight of the potential's level in ``f_neg_level``."""
 
 class RewardNet:
     """AIRL state-only shaped reward net: reward MLP ``g``, potential MLP ``h``, frozen input normaliser.
@@ -76,6 +80,17 @@ class RewardNet:
         """
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """Shaped reward ``f``: obs and next_obs ``(N, obs_dim)``, terminated ``(N,)`` (bool or 0/1)."""
+    def policy_reward(self, kind: str, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
+        """The reward a policy is trained on, of ``kind`` (one of :data:`REWARD_KINDS`), per transition.
+
+        ``f``: :meth:`shaped`; ``g``: :meth:`reward`; ``f_neg``: ``log σ(g) + γ(1 − terminated)h(ŝ') − h(ŝ)``;
+        ``f_neg_level``: ``log σ(g) + γ(1 − terminated)ĥ' − ĥ + LEVEL_WEIGHT·ĥ'`` with ``ĥ`` the
+        :meth:`clipped_potential`. Inputs as in :meth:`shaped`.
+
+        Raises:
+            ConfigError: ``kind`` is unknown.
+            ShapeError, InvalidValueError: As :meth:`shaped`.
+        """
     def moved_toward(self, target: RewardNet, rate: float) -> RewardNet:
         """This net moved ``rate`` (in (0, 1]) of the way toward ``target`` (a Polyak average).
 
@@ -224,6 +239,8 @@ class Trainer:
         """
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """``f`` of the current net."""
+    def policy_reward(self, kind: str, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
+        """:meth:`RewardNet.policy_reward` of the current net."""
     def state_dict(self) -> dict[str, npt.NDArray[np.floating]]:
         """Net tensors, optimiser moments and the normaliser count.
 

@@ -173,6 +173,12 @@ class Trainer(abc.ABC):
         """``f`` of the current net."""
 
     @abc.abstractmethod
+    def policy_reward(
+        self, kind: str, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike
+    ) -> _F32:
+        """The policy's reward of ``kind`` (one of ``_core.REWARD_KINDS``) of the current net."""
+
+    @abc.abstractmethod
     def state_dict(self) -> dict[str, npt.NDArray[np.floating]]:
         """Net tensors, Adam moments (``disc_adam.m.<name>``, ...) and ``obs_count`` (float64)."""
 

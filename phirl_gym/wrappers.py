@@ -16,24 +16,24 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from phirl_gym._core import REWARD_KINDS as REWARD_KINDS_IN_CORE
 from phirl_gym._core import RewardNet
 from phirl_gym.errors import ConfigError, ShapeError
 from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config, run_choice
 from phirl_gym.trainer import Trainer
 
-#: The reward a policy is trained on (``RunConfig.reward``).
-RewardKind = Literal["f", "g", "f_neg", "f_neg_level"]
-REWARD_KINDS: tuple[RewardKind, ...] = get_args(RewardKind)
+#: A reward a policy is trained on (``RunConfig.reward``), one of :data:`REWARD_KINDS`.
+RewardKind = str
+#: The reward kinds the core computes (``RewardNet.policy_reward``).
+REWARD_KINDS: tuple[RewardKind, ...] = tuple(REWARD_KINDS_IN_CORE)
 RewardSource = RewardNet | Trainer
-#: Weight of the potential's level in ``f_neg_level``.
-LEVEL_WEIGHT = 0.1
 
 
 def _env_obs_keys(env: gym.Env | VecEnv) -> list[str] | None:
@@ -71,26 +71,18 @@ def check_compatible(source: RewardSource, observation_space: gym.Space, obs_key
 def learned_reward(
     source: RewardSource, kind: RewardKind, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray
 ) -> np.ndarray:
-    """The policy's reward for a batch (``RunConfig.reward``).
+    """The policy's reward for a batch (``RunConfig.reward``), computed by the core in one call.
 
     ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
     (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``), or that with ``h`` taken at states clipped to the
     demonstrations' range, plus the potential's level (``"f_neg_level"``: ``log σ(g) + γ ĥ(s') − ĥ(s) +
-    LEVEL_WEIGHT · ĥ(s')``, ``ĥ = clipped_potential``).
+    LEVEL_WEIGHT · ĥ(s')``, ``ĥ = clipped_potential``, ``LEVEL_WEIGHT`` from ``phirl_gym._core``).
+
+    Raises:
+        ConfigError: ``kind`` is not one of :data:`REWARD_KINDS`.
+        ShapeError, ValueError: Inputs of the wrong shape, lengths or non-finite values.
     """
-    if kind == "f":
-        return source.shaped(obs, next_obs, terminated)
-    if kind == "g":
-        return source.reward(obs)
-    if kind == "f_neg":
-        g = source.reward(obs)
-        return (source.shaped(obs, next_obs, terminated) - g - np.logaddexp(0.0, -g)).astype(np.float32)
-    if kind == "f_neg_level":
-        g, h, h_next = source.reward(obs), source.clipped_potential(obs), source.clipped_potential(next_obs)
-        gamma = source.gamma if isinstance(source, RewardNet) else source.config.gamma
-        live = 1.0 - np.asarray(terminated, np.float32)
-        return (-np.logaddexp(0.0, -g) + gamma * live * h_next - h + LEVEL_WEIGHT * h_next).astype(np.float32)
-    raise ValueError(f"reward kind must be one of {REWARD_KINDS}, got {kind!r}")
+    return source.policy_reward(kind, obs, next_obs, terminated)
 
 
 RewardModel = RewardNet | str | os.PathLike[str]

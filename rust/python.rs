@@ -12,7 +12,7 @@ use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
 use crate::airl::Batch;
 use crate::error::CoreError;
 use crate::io;
-use crate::reward::{NetParams, RewardNet as CoreRewardNet};
+use crate::reward::{NetParams, PolicyReward, RewardNet as CoreRewardNet, LEVEL_WEIGHT};
 use crate::shaping::Demo;
 use crate::trainer::{add_disc_metrics, add_shaping_metrics, Metrics, Trainer as CoreTrainer, TrainerConfig};
 
@@ -143,16 +143,18 @@ fn demo_range<'py>(py: Python<'py>, net: &CoreRewardNet) -> Option<RangeArrays<'
     net.demo_range.as_ref().map(|r| (r.low.clone().into_pyarray(py), r.high.clone().into_pyarray(py)))
 }
 
-fn eval_shaped<'py>(
+/// The policy reward of `kind` on numpy input, shared by RewardNet and Trainer (`shaped` is kind `f`).
+fn eval_policy_reward<'py>(
     py: Python<'py>,
     net: &CoreRewardNet,
+    kind: PolicyReward,
     obs: &Bound<'py, PyAny>,
     next_obs: &Bound<'py, PyAny>,
     terminated: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
     let (obs, next_obs, terminated) =
         (matrix(obs, "obs")?, matrix(next_obs, "next_obs")?, vector(terminated, "terminated")?);
-    let run = || net.shaped(&obs.view(), &next_obs.view(), &terminated.view());
+    let run = || net.policy_reward(kind, &obs.view(), &next_obs.view(), &terminated.view());
     let out = if obs.nrows() >= DETACH_MIN_ROWS { py.detach(run) } else { run() };
     Ok(out.py()?.into_pyarray(py))
 }
@@ -239,7 +241,18 @@ impl RewardNet {
         next_obs: &Bound<'py, PyAny>,
         terminated: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
-        eval_shaped(py, &self.inner, obs, next_obs, terminated)
+        eval_policy_reward(py, &self.inner, PolicyReward::F, obs, next_obs, terminated)
+    }
+
+    fn policy_reward<'py>(
+        &self,
+        py: Python<'py>,
+        kind: &str,
+        obs: &Bound<'py, PyAny>,
+        next_obs: &Bound<'py, PyAny>,
+        terminated: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_policy_reward(py, &self.inner, PolicyReward::parse(kind).py()?, obs, next_obs, terminated)
     }
 
     fn moved_toward(&self, target: &RewardNet, rate: f32) -> PyResult<RewardNet> {
@@ -552,7 +565,18 @@ impl Trainer {
         next_obs: &Bound<'py, PyAny>,
         terminated: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
-        eval_shaped(py, &self.inner.net, obs, next_obs, terminated)
+        eval_policy_reward(py, &self.inner.net, PolicyReward::F, obs, next_obs, terminated)
+    }
+
+    fn policy_reward<'py>(
+        &self,
+        py: Python<'py>,
+        kind: &str,
+        obs: &Bound<'py, PyAny>,
+        next_obs: &Bound<'py, PyAny>,
+        terminated: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, numpy::PyArray1<f32>>> {
+        eval_policy_reward(py, &self.inner.net, PolicyReward::parse(kind).py()?, obs, next_obs, terminated)
     }
 
     fn state_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -682,6 +706,8 @@ fn fill_params_from_dict(state: &Bound<'_, PyDict>, prefix: &str, into: &mut Net
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FORMAT_VERSION", io::FORMAT_VERSION)?;
+    m.add("REWARD_KINDS", PolicyReward::ALL.map(|(name, _)| name))?;
+    m.add("LEVEL_WEIGHT", LEVEL_WEIGHT)?;
     m.add_class::<RewardNet>()?;
     m.add_class::<Transitions>()?;
     m.add_class::<AnnotatedDemo>()?;

@@ -8,6 +8,45 @@ use crate::error::Result;
 use crate::nn::{Mlp, RunningNorm};
 use crate::{config_err, shape_err, value_err};
 
+/// Weight of the potential's level in [`PolicyReward::FNegLevel`].
+pub const LEVEL_WEIGHT: f32 = 0.1;
+
+/// The reward a policy is trained on (`RunConfig.reward`): `f = g + γh' − h`; `g`; `f_neg = log σ(g) +
+/// γh' − h` (never above the potential part); `f_neg_level = log σ(g) + γĥ' − ĥ + LEVEL_WEIGHT·ĥ'`, with
+/// `ĥ` the potential at the state clipped to the demonstrations' range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PolicyReward {
+    F,
+    G,
+    FNeg,
+    FNegLevel,
+}
+
+impl PolicyReward {
+    /// Every kind with its name, in the order users see them.
+    pub const ALL: [(&'static str, PolicyReward); 4] = [
+        ("f", PolicyReward::F),
+        ("g", PolicyReward::G),
+        ("f_neg", PolicyReward::FNeg),
+        ("f_neg_level", PolicyReward::FNegLevel),
+    ];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match Self::ALL.iter().find(|(n, _)| *n == name) {
+            Some((_, kind)) => Ok(*kind),
+            None => {
+                let names: Vec<&str> = Self::ALL.iter().map(|(n, _)| *n).collect();
+                Err(config_err!("reward kind must be one of {names:?}, got {name:?}"))
+            }
+        }
+    }
+}
+
+/// `log σ(x) = −softplus(−x)`, stable for large `|x|`.
+fn log_sigmoid(x: f32) -> f32 {
+    x.min(0.0) - (-x.abs()).exp().ln_1p()
+}
+
 /// The trainable tensors: reward MLP `g` and potential MLP `h`. Gradients and Adam moments use the
 /// same type.
 #[derive(Clone, Debug, PartialEq)]
@@ -125,20 +164,38 @@ impl RewardNet {
         next_obs: &ArrayView2<f32>,
         terminated: &ArrayView1<f32>,
     ) -> Result<Array1<f32>> {
+        self.policy_reward(PolicyReward::F, obs, next_obs, terminated)
+    }
+
+    /// The reward of `kind` for each transition (see [`PolicyReward`]); `terminated` is 0 or 1 per row.
+    pub fn policy_reward(
+        &self,
+        kind: PolicyReward,
+        obs: &ArrayView2<f32>,
+        next_obs: &ArrayView2<f32>,
+        terminated: &ArrayView1<f32>,
+    ) -> Result<Array1<f32>> {
         self.check_obs("obs", obs)?;
         self.check_obs("next_obs", next_obs)?;
         check_same_len(obs.nrows(), &[("next_obs", next_obs.nrows()), ("terminated", terminated.len())])?;
         check_finite("terminated", terminated.iter())?;
         let x = self.normalize(obs);
         let g = self.params.reward.forward(&x.view());
-        let h = self.params.potential.forward(&x.view());
-        let h_next = self.params.potential.forward(&self.normalize(next_obs).view());
-        let gamma = self.gamma;
+        let (h, h_next) = match kind {
+            PolicyReward::G => return Ok(g),
+            PolicyReward::FNegLevel => (self.clipped_potential(obs)?, self.clipped_potential(next_obs)?),
+            PolicyReward::F | PolicyReward::FNeg => {
+                let potential = &self.params.potential;
+                (potential.forward(&x.view()), potential.forward(&self.normalize(next_obs).view()))
+            }
+        };
+        let (gamma, level) = (self.gamma, if kind == PolicyReward::FNegLevel { LEVEL_WEIGHT } else { 0.0 });
+        let step = |g: f32| if kind == PolicyReward::F { g } else { log_sigmoid(g) };
         Ok(ndarray::Zip::from(&g)
             .and(&h)
             .and(&h_next)
             .and(terminated)
-            .map_collect(|&g, &h, &hn, &d| g + gamma * (1.0 - d) * hn - h))
+            .map_collect(|&g, &h, &hn, &d| step(g) + gamma * (1.0 - d) * hn - h + level * hn))
     }
 
     /// This net moved `rate` of the way toward `target` (a Polyak average): every tensor, and the
@@ -230,6 +287,69 @@ pub fn check_same_len(n: usize, others: &[(&str, usize)]) -> Result<()> {
 mod tests {
     use super::*;
     use ndarray::array;
+
+    #[test]
+    fn each_policy_reward_is_its_formula_of_the_heads() {
+        let mut net = RewardNet::new(2, &[4], 0.9, 3, None).expect("valid");
+        net.set_demo_range(&array![[-0.5f32, -0.5], [0.5, 0.5]].view()).expect("ok");
+        let obs = array![[0.1f32, 0.2], [0.3, -0.4], [2.0, 0.0]];
+        let next = array![[1.0f32, 2.0], [-1.0, 0.5], [0.0, -3.0]];
+        let done = array![0.0f32, 1.0, 0.0];
+        let (g, h, hn) = (
+            net.reward(&obs.view()).expect("ok"),
+            net.potential(&obs.view()).expect("ok"),
+            net.potential(&next.view()).expect("ok"),
+        );
+        let (hc, hcn) =
+            (net.clipped_potential(&obs.view()).expect("ok"), net.clipped_potential(&next.view()).expect("ok"));
+        let reward = |kind| net.policy_reward(kind, &obs.view(), &next.view(), &done.view()).expect("ok");
+        let (f, g_only, f_neg, level) = (
+            reward(PolicyReward::F),
+            reward(PolicyReward::G),
+            reward(PolicyReward::FNeg),
+            reward(PolicyReward::FNegLevel),
+        );
+        for i in 0..3 {
+            let live = 1.0 - done[i];
+            let log_sig = -(1.0 + (-g[i]).exp()).ln();
+            assert!((f[i] - (g[i] + 0.9 * live * hn[i] - h[i])).abs() < 1e-5);
+            assert_eq!(g_only[i], g[i]);
+            assert!((f_neg[i] - (log_sig + 0.9 * live * hn[i] - h[i])).abs() < 1e-5);
+            let expected = log_sig + 0.9 * live * hcn[i] - hc[i] + LEVEL_WEIGHT * hcn[i];
+            assert!((level[i] - expected).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn log_sigmoid_stays_finite_and_never_positive() {
+        for x in [-200.0f32, -20.0, -1.0, 0.0, 1.0, 20.0, 200.0] {
+            let y = log_sigmoid(x);
+            assert!(y.is_finite() && y <= 0.0, "log σ({x}) = {y}");
+        }
+        assert!((log_sigmoid(0.0) + std::f32::consts::LN_2).abs() < 1e-6);
+        assert!((log_sigmoid(-200.0) + 200.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn policy_reward_kinds_parse_by_name_and_unknown_names_are_errors() {
+        for (name, kind) in PolicyReward::ALL {
+            assert_eq!(PolicyReward::parse(name).expect("known"), kind);
+        }
+        let err = PolicyReward::parse("f_pos").expect_err("unknown").to_string();
+        assert!(err.contains("f_neg_level") && err.contains("f_pos"), "{err}");
+    }
+
+    #[test]
+    fn every_policy_reward_checks_terminated() {
+        let net = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        let obs = array![[0.1f32, 0.2], [0.3, -0.4]];
+        for (_, kind) in PolicyReward::ALL {
+            let short = net.policy_reward(kind, &obs.view(), &obs.view(), &array![0.0f32].view());
+            assert!(short.expect_err("short").to_string().contains("terminated"));
+            let nan = net.policy_reward(kind, &obs.view(), &obs.view(), &array![0.0f32, f32::NAN].view());
+            assert!(nan.expect_err("nan").to_string().contains("terminated"));
+        }
+    }
 
     #[test]
     fn terminated_transitions_drop_the_next_potential() {

@@ -318,6 +318,37 @@ def test_clipped_potential_matches_and_the_range_is_kept(dim, hidden, tmp_path):
         np.testing.assert_array_equal(source.demo_range[1], states.max(axis=0), err_msg=name)
 
 
+@pytest.mark.parametrize("kind", phirl_gym._core.REWARD_KINDS)
+def test_policy_rewards_match_in_every_backend_snapshot_and_file(kind, tmp_path):
+    dim = 5
+    rust, twin, rng = synced_pair(dim, config((16, 8)), warm_up=True, tmp_dir=tmp_path)
+    states = random_obs(rng, 40, dim)
+    for trainer in (rust, twin):
+        trainer.set_demo_range(states)
+    obs, next_obs = 3 * random_obs(rng, 97, dim), 3 * random_obs(rng, 97, dim)
+    terminated = (rng.random(97) < 0.3).astype(np.float32)
+    g = twin.reward(obs).astype(np.float64)
+    h, h_next = (
+        twin.clipped_potential(x) if kind == "f_neg_level" else twin.potential(x) for x in (obs, next_obs)
+    )
+    potential_part = twin.config.gamma * (1 - terminated) * h_next - h
+    expect = {
+        "f": g + potential_part,
+        "g": g,
+        "f_neg": -np.log1p(np.exp(-g)) + potential_part,
+        "f_neg_level": -np.log1p(np.exp(-g)) + potential_part + phirl_gym._core.LEVEL_WEIGHT * h_next,
+    }[kind]
+    twin.save(tmp_path / "torch.safetensors")
+    sources = {
+        "rust": rust,
+        "torch": twin,
+        "rust snapshot": rust.reward_net(),
+        "torch file": RewardNet.load(tmp_path / "torch.safetensors"),
+    }
+    for name, source in sources.items():
+        assert_close(source.policy_reward(kind, obs, next_obs, terminated), expect, f"{name} {kind}")
+
+
 # -------------------------------------------------------------------------------- discriminator
 
 
@@ -669,6 +700,10 @@ def bad_calls(dim: int, demo: AnnotatedDemo, wide: AnnotatedDemo) -> dict[str, C
         "unconvertible obs": lambda t: t.reward([["a", "b"]]),
         "mismatched lengths": lambda t: t.shaped(obs, obs[:4], np.zeros(5)),
         "NaN terminated": lambda t: t.shaped(obs, obs, np.full(5, np.nan)),
+        "unknown reward kind": lambda t: t.policy_reward("f_pos", obs, obs, np.zeros(5)),
+        "short terminated, level": lambda t: t.policy_reward("f_neg_level", obs, obs, np.zeros(4)),
+        "NaN terminated, f_neg": lambda t: t.policy_reward("f_neg", obs, obs, np.full(5, np.nan)),
+        "NaN next_obs, g": lambda t: t.policy_reward("g", obs, nan, np.zeros(5)),
     }
 
 

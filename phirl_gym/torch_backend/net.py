@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from phirl_gym._core import LEVEL_WEIGHT
+
 NORMALIZER_EPS = 1e-8
 """Added to the running variance before the square root (``ŝ = (s - mean) / sqrt(var + 1e-8)``)."""
 
@@ -118,6 +120,32 @@ class TorchRewardNet(nn.Module):
             potentials = potentials.detach()
         not_done = 1.0 - terminated.to(self.dtype)
         return self.g(obs_hat) + self.gamma * not_done * potentials[n:] - potentials[:n]
+
+    def policy_reward(
+        self,
+        kind: str,
+        obs: torch.Tensor,
+        next_obs: torch.Tensor,
+        terminated: torch.Tensor,
+        demo_range: tuple[torch.Tensor, torch.Tensor] | None,
+    ) -> torch.Tensor:
+        """The policy's reward of ``kind`` (``RewardNet.policy_reward`` in ``rust/reward.rs``).
+
+        ``kind`` is one of ``_core.REWARD_KINDS`` (checked by the caller); ``demo_range`` is the
+        ``(low, high)`` ``f_neg_level`` clips the potential's states to (None: no clipping).
+        """
+        if kind == "f":
+            return self.shaped(obs, next_obs, terminated)
+        g = self.g(self.normalize(obs))
+        if kind == "g":
+            return g
+        level = kind == "f_neg_level"
+        if level and demo_range is not None:
+            obs, next_obs = torch.clamp(obs, *demo_range), torch.clamp(next_obs, *demo_range)
+        h, h_next = self.h(self.normalize(obs)), self.h(self.normalize(next_obs))
+        live = 1.0 - terminated.to(self.dtype)
+        weight = LEVEL_WEIGHT if level else 0.0
+        return torch.nn.functional.logsigmoid(g) + self.gamma * live * h_next - h + weight * h_next
 
     @torch.no_grad()
     def update_normalizer(self, x: torch.Tensor) -> None:

@@ -12,6 +12,7 @@ the core's load read back into torch). Only the net, its normaliser and the Adam
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from collections.abc import Sequence
 
@@ -351,9 +352,18 @@ class TorchTrainer:
         """Set :attr:`demo_range` to the per-dimension min and max of ``states`` ``(N, obs_dim)``."""
         self.core.set_demo_range(states)
 
-    @torch.no_grad()
     def shaped(self, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike) -> _F32:
         """``f`` of the current net; ``terminated`` ``(N,)`` bool or 0/1."""
+        return self.policy_reward("f", obs, next_obs, terminated)
+
+    @torch.no_grad()
+    def policy_reward(
+        self, kind: str, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike
+    ) -> _F32:
+        """The policy's reward of ``kind`` (one of ``_core.REWARD_KINDS``) of the current net."""
+        if kind not in _core.REWARD_KINDS:
+            names = json.dumps(list(_core.REWARD_KINDS))  # the core's wording
+            raise ConfigError(f"reward kind must be one of {names}, got {json.dumps(kind)}")
         # The core converts all three arrays before checking any of them.
         x, x_next = inputs.float_array(obs, "obs", 2), inputs.float_array(next_obs, "next_obs", 2)
         done = inputs.float_array(terminated, "terminated", 1)
@@ -363,7 +373,11 @@ class TorchTrainer:
         )
         inputs.check_same_len(len(x), [("next_obs", len(x_next)), ("terminated", len(done))])
         inputs.check_finite(done, "terminated")
-        return _numpy(self.net.shaped(self._tensor(x), self._tensor(x_next), self._tensor(done)))
+        demo_range = self.demo_range
+        bounds = None if demo_range is None else (self._tensor(demo_range[0]), self._tensor(demo_range[1]))
+        return _numpy(
+            self.net.policy_reward(kind, self._tensor(x), self._tensor(x_next), self._tensor(done), bounds)
+        )
 
     def reward_net(self) -> _core.RewardNet:
         """A frozen snapshot of the current net as a Rust :class:`~phirl_gym.RewardNet`."""
