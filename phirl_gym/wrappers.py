@@ -80,7 +80,7 @@ def learned_reward(
 
     Raises:
         ConfigError: ``kind`` is not one of :data:`REWARD_KINDS`.
-        ShapeError, ValueError: Inputs of the wrong shape, lengths or non-finite values.
+        ShapeError, InvalidValueError: Inputs of the wrong shape or lengths, or non-finite values.
     """
     return source.policy_reward(kind, obs, next_obs, terminated)
 
