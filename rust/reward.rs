@@ -132,13 +132,18 @@ impl RewardNet {
     /// `h(ŝ)` of each row clipped, per dimension, to [`Self::demo_range`]: flat beyond the demonstrated
     /// range, where `h` was never fitted. Without a range it is [`Self::potential`].
     pub fn clipped_potential(&self, obs: &ArrayView2<f32>) -> Result<Array1<f32>> {
-        let Some(range) = &self.demo_range else { return self.potential(obs) };
         self.check_obs("obs", obs)?;
+        Ok(self.params.potential.forward(&self.clipped_inputs(obs).view()))
+    }
+
+    /// The normalised rows of `obs` clipped, per dimension, to [`Self::demo_range`] (unchecked).
+    fn clipped_inputs(&self, obs: &ArrayView2<f32>) -> Array2<f32> {
+        let Some(range) = &self.demo_range else { return self.normalize(obs) };
         let clipped = ndarray::Zip::from(obs)
             .and_broadcast(&range.low)
             .and_broadcast(&range.high)
             .map_collect(|&v, &lo, &hi| v.clamp(lo, hi));
-        Ok(self.params.potential.forward(&self.normalize(&clipped.view()).view()))
+        self.normalize(&clipped.view())
     }
 
     pub fn normalize(&self, obs: &ArrayView2<f32>) -> Array2<f32> {
@@ -181,14 +186,12 @@ impl RewardNet {
         check_finite("terminated", terminated.iter())?;
         let x = self.normalize(obs);
         let g = self.params.reward.forward(&x.view());
-        let (h, h_next) = match kind {
+        let (x, x_next) = match kind {
             PolicyReward::G => return Ok(g),
-            PolicyReward::FNegLevel => (self.clipped_potential(obs)?, self.clipped_potential(next_obs)?),
-            PolicyReward::F | PolicyReward::FNeg => {
-                let potential = &self.params.potential;
-                (potential.forward(&x.view()), potential.forward(&self.normalize(next_obs).view()))
-            }
+            PolicyReward::FNegLevel => (self.clipped_inputs(obs), self.clipped_inputs(next_obs)),
+            PolicyReward::F | PolicyReward::FNeg => (x, self.normalize(next_obs)),
         };
+        let (h, h_next) = (self.params.potential.forward(&x.view()), self.params.potential.forward(&x_next.view()));
         let (gamma, level) = (self.gamma, if kind == PolicyReward::FNegLevel { LEVEL_WEIGHT } else { 0.0 });
         let step = |g: f32| if kind == PolicyReward::F { g } else { log_sigmoid(g) };
         Ok(ndarray::Zip::from(&g)
