@@ -15,6 +15,12 @@ Subcommands:
   :class:`~phirl_gym.settings.RunConfig` (each scalar field is a ``--kebab-case`` flag, help from its
   docstring); ``--config`` (a JSON file, or an inline object starting with ``{``) sets any field, and a
   flag wins over it only when given.
+* ``phirl rollouts RUN --episodes N --out FILE [--seed S] [--deterministic]``: a run's latest policy plays
+  episodes, saved as a dataset with simulator states to label (:mod:`phirl_gym.rollouts`); the labelled
+  file joins the run with ``phirl train --resume --online-demos FILE LABELS`` (repeatable; also the
+  ``online_demos`` field of ``--config``, whose pairs the flags add to).
+* ``phirl label --dataset FILE --out FILE.json [--fraction F | --demos D,...] [--segments K] [--annotator
+  NAME] [--port P] [--run RUN]``: a local web page where people label progress (:mod:`phirl_gym.label`).
 * ``phirl sweep [GRID]``: a grid of runs on Ray, aggregated into a report (:mod:`phirl_gym.sweep`); without a
   grid, the built-in one (``make demo``).
 * ``phirl alignment RUN --dataset D --annotations A``: a learned reward's agreement with progress
@@ -120,6 +126,16 @@ def _add_run_config_flags(parser: argparse.ArgumentParser) -> None:
         else:
             metavar = _METAVARS.get(field.name, "N" if kind in (int, float) else field.name.upper())
             group.add_argument(flag, dest=field.name, type=kind, default=None, metavar=metavar, help=text)
+    group.add_argument(  # the one list field with a flag: each use adds a pair
+        "--online-demos",
+        dest="online_demos",
+        nargs=2,
+        action="append",
+        default=None,
+        metavar=("DATASET", "ANNOTATIONS"),
+        help=_field_help(RunConfig.__dataclass_fields__["online_demos"], docs.get("online_demos", ""))
+        + " Repeatable; the pairs are added to those of --config.",
+    )
 
 
 def _config_fields(value: str | None) -> dict[str, Any]:
@@ -155,15 +171,20 @@ def _config_fields(value: str | None) -> dict[str, Any]:
 def run_config(args: argparse.Namespace) -> RunConfig:
     """The run config of parsed ``phirl train`` arguments: ``--config``'s fields, then the flags given.
 
+    A given flag replaces the field, except ``--online-demos``, whose pairs are added to ``--config``'s.
+
     Raises:
         ConfigError: A bad ``--config`` (see :func:`_config_fields`), or no env given anywhere.
     """
     from phirl_gym.settings import RunConfig
 
     fields = _config_fields(args.config)
+    configured = list(fields.get("online_demos", []))
     for field in dataclasses.fields(RunConfig):
         if getattr(args, field.name, None) is not None:
             fields[field.name] = getattr(args, field.name)
+    if getattr(args, "online_demos", None) is not None:  # a list: the flags' pairs add to --config's
+        fields["online_demos"] = configured + [pair for pair in args.online_demos if pair not in configured]
     if "env" not in fields:  # a missing dataset is refused by RunConfig.validate()
         raise ConfigError('--env: required (give the flag or "env" in --config)')
     return RunConfig.from_dict(fields)
@@ -190,6 +211,75 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"env reward {result['env_reward_mean']:.2f} +- {result['env_reward_std']:.2f}; wrote eval.json"
     )
     return 0
+
+
+def _rollouts(args: argparse.Namespace) -> int:
+    from phirl_gym.rollouts import save_rollouts
+
+    _check(args.episodes >= 1, "--episodes", f"must be >= 1, got {args.episodes}")
+    summary = save_rollouts(
+        args.run,
+        args.out,
+        episodes=args.episodes,
+        seed=args.seed,
+        deterministic=args.deterministic,
+        progress=not args.no_progress,
+    )
+    print(
+        f"wrote {summary.path}: {summary.n_demos} episodes ({summary.successes} successful, "
+        f"{summary.total_steps} steps) of {summary.policy} at {summary.timesteps} steps "
+        f"in {summary.seconds:.1f} s"
+    )
+    run, path = summary.run, summary.path
+    print(
+        f"  next: label them (phirl label --dataset {path} --out LABELS.json --fraction 1), then phirl train "
+        f"--resume --out {run} --config {run / 'config.json'} --online-demos {path} LABELS.json"
+    )
+    return 0
+
+
+def _label(args: argparse.Namespace) -> int:
+    from phirl_gym.label import serve
+
+    demos = [d.strip() for d in args.demos.split(",") if d.strip()] if args.demos else None
+    serve(
+        args.dataset,
+        args.out,
+        fraction=args.fraction,
+        demos=demos,
+        segments=args.segments,
+        annotator=args.annotator,
+        port=args.port,
+        run=args.run,
+        seed=args.seed,
+        cameras=[c.strip() for c in args.cameras.split(",") if c.strip()],
+        cache_dir=args.cache_dir,
+        open_browser=not args.no_browser,
+    )
+    return 0
+
+
+def _add_label_parser(sub: Any) -> None:
+    from phirl_gym.label.frames import DEFAULT_CAMERAS
+
+    label = sub.add_parser("label", help="a local web page where people label the progress of demos")
+    label.add_argument("--dataset", required=True, metavar="FILE", help="robomimic .hdf5 with states")
+    label.add_argument(
+        "--out", required=True, metavar="FILE.json", help="annotation file (resumed if it exists)"
+    )
+    label.add_argument("--fraction", type=float, default=None, help="share of demos to label (default 0.1)")
+    label.add_argument("--demos", metavar="D,...", help="the demos to label instead, e.g. demo_3,demo_7")
+    label.add_argument("--segments", type=int, default=10, help="equal segments per new demo")
+    label.add_argument("--annotator", default="annotator", metavar="NAME", help="your name in the file")
+    label.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: a free one)")
+    label.add_argument("--run", metavar="RUN", help="draw this run's learned reward along each demo")
+    label.add_argument("--seed", type=int, default=0, help="seed of the --fraction pick")
+    label.add_argument(
+        "--cameras", default=",".join(DEFAULT_CAMERAS), metavar="C,...", help="Lift cameras, side by side"
+    )
+    label.add_argument("--cache-dir", metavar="DIR", help="frame cache (default ~/.cache/phirl_gym/frames)")
+    label.add_argument("--no-browser", action="store_true", help="only print the page's address")
+    label.set_defaults(handler=_label)
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -350,6 +440,24 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.set_defaults(handler=_evaluate)
 
+    rollouts = sub.add_parser(
+        "rollouts", help="play a run's latest policy and save the episodes as a dataset to label"
+    )
+    rollouts.add_argument("run", metavar="RUN", help="run directory of `phirl train`")
+    rollouts.add_argument("--episodes", type=int, required=True, metavar="N", help="episodes to play")
+    rollouts.add_argument(
+        "--out", required=True, metavar="FILE", help="destination .hdf5 with states (written atomically)"
+    )
+    rollouts.add_argument("--seed", type=int, default=0, help="seed of the episodes and the sampling")
+    rollouts.add_argument(
+        "--deterministic",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="take the policy's mean action (default: sample, as in training and the online step)",
+    )
+    rollouts.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rollouts.set_defaults(handler=_rollouts)
+
     compare = sub.add_parser("compare", help="two evaluated runs side by side with significance tests")
     compare.add_argument("run_a", metavar="RUN_A")
     compare.add_argument("run_b", metavar="RUN_B")
@@ -387,6 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     annotate.set_defaults(handler=_annotate)
 
     _add_experiment_parsers(sub)
+    _add_label_parser(sub)
 
     inspect = sub.add_parser("inspect", help="summarise a dataset or an annotation file/folder")
     inspect.add_argument("file", metavar="FILE", help=".hdf5 dataset, annotation .json or annotation folder")

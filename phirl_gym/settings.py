@@ -209,6 +209,13 @@ class RunConfig:
     0 (its ``config.json`` says so), so one grid can set it for every method."""
     online_rollouts: int = 1
     """Episodes annotated at each online step."""
+    online_demos: list[list[str]] = field(default_factory=list)
+    """PHIRL's online step with people: labelled policy rollouts, as ``[dataset, annotations]`` pairs of
+    files (``phirl rollouts`` writes the dataset; ``phirl annotate``, or a person with ``phirl label``, the
+    annotations). Their annotated demos join the trainer's as online demos (at most half of each shaping
+    step), on a fresh run and on every resume; a resume may add pairs (``phirl train --resume
+    --online-demos D A``), which ``config.json`` then keeps. AIRL, which has no progress shaping, refuses
+    them."""
 
     def resolved(self) -> RunConfig:
         """This config with every default filled in: loop fields, the full trainer config, SB3 kwargs.
@@ -226,6 +233,7 @@ class RunConfig:
             self,
             **loop,
             trainer=_plain(self.trainer_config().to_dict()),
+            online_demos=_plain(self.online_demos),
             algo_kwargs=_plain({**DEFAULT_ALGO[(self.env, self.algo)], **self.algo_kwargs}),
         )
 
@@ -275,6 +283,25 @@ class RunConfig:
             )
         if self.method == "airl" and self.shape_warmup:
             raise ConfigError("shape_warmup: the warm-up fits PHIRL's progress shaping; AIRL has none")
+        self._check_online_demos()
+
+    def _check_online_demos(self) -> None:
+        pairs = self.online_demos
+        if not isinstance(pairs, list | tuple):
+            raise ConfigError(f"online_demos must be a list of [dataset, annotations] pairs, got {pairs!r}")
+        for i, pair in enumerate(pairs):
+            if not (
+                isinstance(pair, list | tuple)
+                and len(pair) == 2
+                and all(isinstance(name, str) and name for name in pair)
+            ):
+                raise ConfigError(
+                    f"online_demos[{i}] must be a [dataset, annotations] pair of files, got {pair!r}"
+                )
+            if list(pair) in [list(other) for other in pairs[:i]]:
+                raise ConfigError(f"online_demos[{i}]: {list(pair)} is listed twice")
+        if self.method == "airl" and pairs:
+            raise ConfigError("online_demos: labelled rollouts feed PHIRL's progress shaping; AIRL has none")
 
     def _check_choices(self) -> None:
         for name, allowed in CHOICES.items():

@@ -7,6 +7,9 @@ every ``eval_every`` steps, a row appended as each is measured), ``policy_best.z
 evaluations, for reference), ``metrics.csv`` (one row per PHIRL round, rewritten at each evaluation) and
 the latest checkpoint (:mod:`phirl_gym.checkpoints`, for ``--resume``). With the same seed a resumed
 PointLift run ends with exactly the reward net of an uninterrupted one.
+
+Labelled policy rollouts (``online_demos``: ``phirl rollouts``, then labels) join the trainer as online
+demos whenever a run is built, fresh or resumed: the checkpoint does not hold them, ``config.json`` does.
 """
 
 from __future__ import annotations
@@ -29,12 +32,13 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 from phirl_gym import Trainer
+from phirl_gym._core import AnnotatedDemo
 from phirl_gym.callbacks import PHIRLCallback, PPOPHIRLCallback, SACPHIRLCallback
 from phirl_gym.checkpoints import Checkpoint, Stateful, has_checkpoint, load_checkpoint
 from phirl_gym.data import write_atomic
 from phirl_gym.envs import ENV_IDS
-from phirl_gym.errors import ConfigError
-from phirl_gym.expert import ExpertData, load_demonstrations
+from phirl_gym.errors import ConfigError, DatasetError
+from phirl_gym.expert import Demonstrations, ExpertData, load_demonstrations
 from phirl_gym.periodic import CheckpointCallback, EvalCurveCallback, OnlineAnnotationCallback, write_csv
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
@@ -102,44 +106,73 @@ def make_phirl_callback(config: RunConfig, trainer: Any, expert: ExpertData) -> 
     return PPOPHIRLCallback(trainer, expert, normalize_reward=config.normalize_reward, **shared)
 
 
-def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> None:
-    """Write ``config.json`` for a new run; for a resume, check the stored config equals ``config``."""
+def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> tuple[RunConfig, bool]:
+    """Write ``config.json`` for a new run; for a resume, check the stored config equals ``config``.
+
+    A resume may add labelled rollouts: its ``online_demos`` are the stored pairs followed by the given
+    ones not among them; every other field must equal the stored one.
+
+    Returns:
+        The config to run, and whether ``config.json`` must be rewritten with it (a resume added pairs).
+    """
     config_path = run_dir / CONFIG_FILE
     if not resume:
         if has_checkpoint(run_dir):
             raise ConfigError(f"{run_dir} already holds a run; use --resume to continue it or another --out")
         run_dir.mkdir(parents=True, exist_ok=True)
         write_atomic(config_path, config.to_json())
-        return
+        return config, False
     if not config_path.exists():
         raise ConfigError(f"{run_dir}: nothing to resume (no {CONFIG_FILE})")
     stored = resolve(RunConfig.from_dict(read_run_config(run_dir)))
     diff = [
         f"{f.name}: stored {getattr(stored, f.name)!r}, given {getattr(config, f.name)!r}"
         for f in dataclasses.fields(RunConfig)
-        if getattr(stored, f.name) != getattr(config, f.name)
+        if f.name != "online_demos" and getattr(stored, f.name) != getattr(config, f.name)
     ]
     if diff:
         raise ConfigError(f"{run_dir}: refusing to resume with a different config ({'; '.join(diff)})")
+    added = [pair for pair in config.online_demos if pair not in stored.online_demos]
+    return dataclasses.replace(stored, online_demos=stored.online_demos + added), bool(added)
+
+
+def _online_demos(config: RunConfig, demos: Demonstrations, **load: Any) -> list[AnnotatedDemo]:
+    """The annotated demos of the run's labelled rollouts (``online_demos``), read like its demos.
+
+    Raises:
+        DatasetError: A rollout file is unreadable, lacks one of the run's obs keys, or its observations
+            are not as wide as the run's demos' (naming the file).
+        AnnotationError: Its annotations are unreadable or do not fit it.
+    """
+    annotated: list[AnnotatedDemo] = []
+    for dataset, labels in config.online_demos:
+        rollouts = load_demonstrations(ENV_IDS[config.env], dataset, labels, **load)
+        if rollouts.obs_dim != demos.obs_dim:
+            raise DatasetError(
+                f"{dataset}: obs: {rollouts.obs_dim} values per step over {', '.join(rollouts.obs_keys)}; "
+                f"the run's demos have {demos.obs_dim}"
+            )
+        annotated.extend(rollouts.annotated)
+    return annotated
 
 
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
     """Trainer, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
     annotations = config.annotations if config.method == "phirl" else None
-    demos = load_demonstrations(
-        ENV_IDS[config.env],
-        config.dataset,
-        annotations,
-        config.filter_key,
-        terminal_at_success=config.terminate_on_success and not config.keep_terminal_potential,
-        hold_until=config.horizon if config.hold_success else 0,
-    )
+    load = {
+        "terminal_at_success": config.terminate_on_success and not config.keep_terminal_potential,
+        "hold_until": config.horizon if config.hold_success else 0,
+    }
+    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, annotations, config.filter_key, **load)
+    online = _online_demos(config, demos, **load)
     if checkpoint is None:
         trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
         trainer.set_demo_range(np.concatenate([demos.expert.obs, demos.expert.next_obs]))
     else:
         trainer = Trainer.load(checkpoint.trainer_path)
     trainer.add_annotated_demos(demos.annotated)
+    if online:
+        trainer.add_annotated_demos(online, online=True)
     if checkpoint is None and config.shape_warmup > 0:
         trainer.warm_up(config.shape_warmup)
     keep = config.keep_terminal_potential
@@ -199,7 +232,8 @@ def train(
     Args:
         config: The run definition (defaults are resolved here and stored in ``config.json``).
         out: Run directory.
-        resume: Continue from the last checkpoint; the stored config must equal ``config``.
+        resume: Continue from the last checkpoint; the stored config must equal ``config``, except that
+            ``config.online_demos`` may add labelled rollouts (``config.json`` then lists them too).
         progress: ``True``/``"auto"``: a progress bar on a terminal, a status line every 5% otherwise;
             ``"bar"``, ``"lines"``, or ``False``/``"off"`` for nothing.
         report: Called every 500 env steps with (env steps, recent training success rate or None), e.g.
@@ -210,13 +244,17 @@ def train(
 
     Raises:
         ConfigError: Invalid config, or resuming with a config that differs from the stored one.
+        DatasetError: A dataset (the demos' or an ``online_demos`` one) is unreadable or does not fit.
+        AnnotationError: Annotations are unreadable or do not fit their dataset.
     """
     config.validate()
     config = resolve(config)
     torch.set_num_threads(config.torch_threads)
     run_dir = Path(out)
-    _open_run_dir(run_dir, config, resume)
+    config, added_online_demos = _open_run_dir(run_dir, config, resume)
     run = _build(config, run_dir, load_checkpoint(run_dir) if resume else None)
+    if added_online_demos:  # once they have loaded: a later plain --resume keeps them
+        write_atomic(run_dir / CONFIG_FILE, config.to_json())
     try:
         mode: Mode = "auto" if progress is True else "off" if progress is False else progress
         _learn(run, run_dir, mode, report)

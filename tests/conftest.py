@@ -2,6 +2,7 @@
 
 import os
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -16,3 +17,16 @@ def _sb3_logdir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
         del os.environ["SB3_LOGDIR"]
     else:
         os.environ["SB3_LOGDIR"] = previous
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A 12-demo PointLift mh dataset and its annotations (a quarter of the demos): read, never changed."""
+    from phirl_gym.data.annotate import annotate
+    from phirl_gym.data.collect import collect
+
+    root = tmp_path_factory.mktemp("tiny")
+    data, ann = root / "d.hdf5", root / "a.json"
+    collect("pointlift", "mh", data, n_demos=12, seed=0, progress=False)
+    annotate(data, ann, fraction=0.25, seed=0, progress=False)
+    return data, ann

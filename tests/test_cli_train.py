@@ -87,13 +87,27 @@ def test_every_scalar_run_config_field_is_a_flag(captured, tmp_path):
     for field in dataclasses.fields(RunConfig):
         found = sample(field, hints[field.name])
         if found is None:
-            assert field.name in ("trainer", "algo_kwargs")
+            assert field.name in ("trainer", "algo_kwargs", "online_demos")
             continue
         words += found[0]
         expected[field.name] = found[1]
     config = train_config(captured, tmp_path, "train", *words)
     assert {name: getattr(config, name) for name in expected} == expected
-    assert len(expected) == len(dataclasses.fields(RunConfig)) - 2
+    assert len(expected) == len(dataclasses.fields(RunConfig)) - 3
+
+
+def test_online_demos_flags_add_pairs_to_the_config_file(captured, tmp_path):
+    flags = ["--online-demos", "r2.hdf5", "r2.json", "--online-demos", "r1.hdf5", "r1.json"]
+    assert train_config(captured, tmp_path, *BASE, *flags).online_demos == [
+        ["r2.hdf5", "r2.json"],
+        ["r1.hdf5", "r1.json"],
+    ]
+    path = write(tmp_path, {"online_demos": [["r1.hdf5", "r1.json"]]})
+    config = train_config(captured, tmp_path, *BASE, "--config", str(path), *flags)
+    assert config.online_demos == [["r1.hdf5", "r1.json"], ["r2.hdf5", "r2.json"]]  # none twice
+    assert train_config(captured, tmp_path, *BASE, "--config", str(path)).online_demos == [
+        ["r1.hdf5", "r1.json"]
+    ]
 
 
 def test_help_shows_each_fields_docstring():

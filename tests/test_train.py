@@ -63,11 +63,23 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"disc_log_pi_floor": float("nan")}, "disc_log_pi_floor"),
         ({"policy_reward_rate": 0.0}, "policy_reward_rate"),
         ({"policy_reward_rate": 1.5}, "policy_reward_rate"),
+        ({"online_demos": [["r.hdf5"]]}, "online_demos"),
+        ({"online_demos": [["r.hdf5", ""]]}, "online_demos"),
+        ({"online_demos": [["r.hdf5", "r.json"], ["r.hdf5", "r.json"]]}, "listed twice"),
+        ({"method": "airl", "online_demos": [["r.hdf5", "r.json"]]}, "online_demos"),
     ],
 )
 def test_invalid_run_configs_are_refused_by_name(fields, word):
     with pytest.raises(ConfigError, match=word):
         config(**fields).validate()
+
+
+def test_online_demos_resolve_to_json_plain_pairs():
+    run = config(online_demos=[("r.hdf5", "r.json")]).resolved()
+    assert run.online_demos == [["r.hdf5", "r.json"]] and config().resolved().online_demos == []
+    assert RunConfig.from_dict(json.loads(run.to_json())) == run
+    with pytest.raises(ConfigError, match="online_demos"):
+        RunConfig.from_dict({"env": "pointlift", "dataset": "d.hdf5", "online_demos": ["r.hdf5", "r.json"]})
 
 
 def test_unknown_fields_are_named():
@@ -113,18 +125,6 @@ def test_the_online_step_annotates_policy_rollouts_into_the_trainer():
     again.load_state(online.state())
     assert again.trainer.n_annotated == 3
     assert again.rng.integers(2**31) == online.rng.integers(2**31)
-
-
-@pytest.fixture(scope="module")
-def tiny_data(tmp_path_factory):
-    from phirl_gym.data.annotate import annotate
-    from phirl_gym.data.collect import collect
-
-    root = tmp_path_factory.mktemp("tiny")
-    data, ann = root / "d.hdf5", root / "a.json"
-    collect("pointlift", "mh", data, n_demos=12, seed=0, progress=False)
-    annotate(data, ann, fraction=0.25, seed=0, progress=False)
-    return data, ann
 
 
 def tiny_run(tiny_data, **fields):

@@ -48,12 +48,13 @@ SKILL_GROUPS: tuple[str, ...] = ("worse", "okay", "better")
 REPLAY_TOLERANCE = 1e-3
 
 
-def make_env_from_args(env_args: dict[str, Any], where: str) -> Any:
+def make_env_from_args(env_args: dict[str, Any], where: str, render_mode: str | None = None) -> Any:
     """Rebuild the env a dataset was recorded in from its robomimic ``env_args``.
 
     Args:
         env_args: ``data.attrs["env_args"]`` of the dataset.
         where: File name for error messages.
+        render_mode: The env's ``render_mode`` (``"rgb_array"`` to render its frames).
 
     Returns:
         A gymnasium env (phirl_gym's Lift or the named gymnasium env).
@@ -77,9 +78,10 @@ def make_env_from_args(env_args: dict[str, Any], where: str) -> Any:
                 reward_shaping=bool(kwargs.get("reward_shaping", True)),
                 reward_scale=float(kwargs.get("reward_scale", 1.0)),
                 model_seed=int(kwargs.get("seed", 0) or 0),
+                render_mode=render_mode,
             )
         if env_type == 2 and isinstance(name, str) and name in gym.registry:
-            return gym.make(name, disable_env_checker=True, **kwargs)
+            return gym.make(name, disable_env_checker=True, render_mode=render_mode, **kwargs)
     except (TypeError, ValueError) as exc:
         raise DatasetError(
             f"{where}: data.attrs[env_args].env_kwargs: the env rejects them ({exc})"

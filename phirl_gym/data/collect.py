@@ -42,8 +42,9 @@ Determinism: demo ``i`` of a collection uses seeds derived from ``(seed, i, atte
 operator's persona from ``(seed, operator index)``, so the file's content does not depend on
 ``workers``. Workers are ``spawn`` processes, each with its own env.
 
-The file is written atomically (:func:`phirl_gym.data.robomimic.write_robomimic`): an interrupted
-collection never leaves a partial file at ``out``.
+The file is written atomically (:func:`write_demos`): an interrupted collection never leaves a partial
+file at ``out``. :class:`EpisodeRecorder` (the per-step recorder) and :func:`write_demos` also record and
+write a training run's policy rollouts (:mod:`phirl_gym.rollouts`), so those files have this layout too.
 """
 
 from __future__ import annotations
@@ -55,13 +56,17 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from phirl_gym.data.operators import ENV_KINDS, EnvKind, ScriptedOperator, Skill, run_episode
+from phirl_gym.data.robomimic import DemoRecord
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError, PhirlError
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 Preset = Literal["ph", "mh", "lq"]
 PRESETS: tuple[Preset, ...] = ("ph", "mh", "lq")
@@ -140,7 +145,8 @@ class CollectSummary:
     masks: dict[str, int] = field(default_factory=dict)
 
 
-def _derive_seed(*words: int) -> int:
+def derive_seed(*words: int) -> int:
+    """A 32-bit seed drawn from ``words`` (each taken modulo 2**32): the same words, the same seed."""
     return int(np.random.SeedSequence([int(w) & 0xFFFFFFFF for w in words]).generate_state(1)[0])
 
 
@@ -173,7 +179,7 @@ def plan_jobs(env: EnvKind, preset: Preset, n_demos: int | None = None, seed: in
     base, extra = divmod(total, len(operators))
     jobs = []
     for k, (operator_id, skill) in enumerate(operators):
-        persona = _derive_seed(seed, 0x0BE4A70, k)
+        persona = derive_seed(seed, 0x0BE4A70, k)
         for _ in range(base + (1 if k < extra else 0)):
             jobs.append(DemoJob(len(jobs), operator_id, skill, persona, int(seed), preset == "ph"))
     return jobs
@@ -237,71 +243,128 @@ def _init_worker(env_kind: EnvKind) -> None:
     _worker_env(env_kind)
 
 
-def record_demo(env: Any, operator: ScriptedOperator, env_seed: int, operator_seed: int) -> dict[str, Any]:
-    """Run one episode and record everything robomimic stores.
+@dataclass
+class RecordedDemo:
+    """One recorded episode: the demo as robomimic stores it, and the state after its last action.
+
+    Attributes:
+        demo: The ``data/<name>`` group's content.
+        final_state: ``(S,)`` float64 simulator state after the last action (the ``final_state`` dataset).
+    """
+
+    demo: DemoRecord
+    final_state: np.ndarray
+
+
+class EpisodeRecorder:
+    """Records everything robomimic stores of one episode; pass it as the ``on_step`` callback.
+
+    It follows :func:`~phirl_gym.data.operators.run_episode`'s ``on_step`` protocol: called once right
+    after the reset with ``(None, None, None)`` and after every applied action with ``(action, reward,
+    info)``; each call reads the env's raw observation and simulator state.
 
     Args:
-        env: A phirl_gym env.
-        operator: The operator (reset inside).
-        env_seed: Seed of the env reset.
-        operator_seed: Seed of the operator's episode.
-
-    Returns:
-        ``obs``, ``next_obs`` (key -> ``(N, d)`` float64), ``actions``, ``rewards``, ``dones``,
-        ``states``, ``final_state`` (the state after the last action) and ``result`` (the
-        :func:`~phirl_gym.data.operators.run_episode` summary).
+        env: A phirl_gym env (``env.unwrapped`` has ``raw_observation`` and ``get_state``).
     """
-    u = env.unwrapped
-    raws: list[dict[str, np.ndarray]] = []
-    states: list[np.ndarray] = []
-    actions: list[np.ndarray] = []
-    rewards: list[float] = []
-    successes: list[bool] = []
 
-    def on_step(action: np.ndarray | None, reward: float | None, info: dict[str, Any] | None) -> None:
-        raws.append(u.raw_observation())
-        states.append(u.get_state())
+    def __init__(self, env: Any) -> None:
+        self._env = env.unwrapped
+        self._raws: list[dict[str, np.ndarray]] = []
+        self._states: list[np.ndarray] = []
+        self._actions: list[np.ndarray] = []
+        self._rewards: list[float] = []
+        self._successes: list[bool] = []
+
+    def __call__(self, action: np.ndarray | None, reward: float | None, info: dict[str, Any] | None) -> None:
+        """Record the current state, and the action that led to it (None right after the reset)."""
+        self._raws.append(self._env.raw_observation())
+        self._states.append(self._env.get_state())
         if action is not None and info is not None:
-            actions.append(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))
-            rewards.append(float(info.get("env_reward", reward)))
-            successes.append(bool(info["is_success"]))
+            self._actions.append(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))
+            self._rewards.append(float(info.get("env_reward", reward)))
+            self._successes.append(bool(info["is_success"]))
 
-    result = run_episode(env, operator, env_seed, operator_seed=operator_seed, on_step=on_step)
-    n = len(actions)
-    if n == 0:
-        raise PhirlError(f"{ENV_IDS[operator.env_kind]}: episode with seed {env_seed} recorded no step")
-    keys = list(raws[0])
-    dones = np.array(successes, dtype=np.int64)
-    dones[-1] = 1
-    return {
-        "obs": {k: np.stack([r[k] for r in raws[:-1]]).astype(np.float64) for k in keys},
-        "next_obs": {k: np.stack([r[k] for r in raws[1:]]).astype(np.float64) for k in keys},
-        "actions": np.stack(actions),
-        "rewards": np.array(rewards, dtype=np.float64),
-        "dones": dones,
-        "states": np.stack(states[:-1]).astype(np.float64),
-        "final_state": np.asarray(states[-1], dtype=np.float64),
-        "result": result,
-    }
+    def record(self, name: str, model_file: str, attrs: dict[str, Any]) -> RecordedDemo:
+        """The recorded episode as demo ``name``.
+
+        Args:
+            name: Demo group name, ``demo_<i>``.
+            model_file: robomimic's ``model_file`` attribute (the MJCF xml; ``""`` on PointLift).
+            attrs: Demo attributes.
+
+        Returns:
+            ``obs``, ``next_obs`` (float64 per key), ``actions`` (clipped to [-1, 1]), ``rewards``
+            (``info["env_reward"]``), ``dones`` (1 where the next state is a success state and at the last
+            step), ``states`` (before each action) and the final state.
+
+        Raises:
+            PhirlError: No action was recorded.
+        """
+        if not self._actions:
+            raise PhirlError(f"{name}: the episode recorded no step")
+        raws, keys = self._raws, list(self._raws[0])
+        dones = np.array(self._successes, dtype=np.int64)
+        dones[-1] = 1
+        demo = DemoRecord(
+            name=name,
+            obs={k: np.stack([r[k] for r in raws[:-1]]).astype(np.float64) for k in keys},
+            next_obs={k: np.stack([r[k] for r in raws[1:]]).astype(np.float64) for k in keys},
+            actions=np.stack(self._actions),
+            rewards=np.array(self._rewards, dtype=np.float64),
+            dones=dones,
+            states=np.stack(self._states[:-1]).astype(np.float64),
+            model_file=model_file,
+            attrs=attrs,
+        )
+        return RecordedDemo(demo, np.asarray(self._states[-1], dtype=np.float64))
 
 
-def _run_job(args: tuple[EnvKind, DemoJob]) -> dict[str, Any]:
+def write_demos(
+    out: str | os.PathLike[str],
+    recorded: Sequence[RecordedDemo],
+    env_args: dict[str, Any],
+    masks: dict[str, list[str]] | None = None,
+) -> None:
+    """Write recorded demos in robomimic's layout plus each demo's ``final_state`` dataset, atomically.
+
+    Args:
+        out: Destination ``.hdf5`` file (replaced if it exists; never left partial).
+        recorded: The demos, in storage order.
+        env_args: robomimic ``env_args`` of the env they were recorded in.
+        masks: Filter key -> demo names.
+
+    Raises:
+        DatasetError: Inconsistent demos or masks (see :func:`~phirl_gym.data.robomimic.write_robomimic`).
+    """
+    import h5py
+
+    from phirl_gym.data._atomic import atomic_path
+    from phirl_gym.data.robomimic import write_robomimic
+
+    with atomic_path(out) as tmp:
+        write_robomimic(tmp, [r.demo for r in recorded], env_args, masks)
+        with h5py.File(tmp, "r+") as f:
+            for rec in recorded:
+                f[f"data/{rec.demo.name}"].create_dataset(FINAL_STATE, data=rec.final_state)
+
+
+def _run_job(args: tuple[EnvKind, DemoJob]) -> tuple[int, RecordedDemo, dict[str, Any]]:
     env_kind, job = args
     env = _worker_env(env_kind)
     operator = ScriptedOperator(env_kind, job.skill, job.persona_seed)
     attempts = PH_MAX_ATTEMPTS if job.require_success else 1
     for attempt in range(attempts):
-        env_seed = _derive_seed(job.seed, job.index, attempt, 0)
-        operator_seed = _derive_seed(job.seed, job.index, attempt, 1)
-        rec = record_demo(env, operator, env_seed, operator_seed)
-        if rec["result"]["success"] or not job.require_success:
+        env_seed = derive_seed(job.seed, job.index, attempt, 0)
+        operator_seed = derive_seed(job.seed, job.index, attempt, 1)
+        recorder = EpisodeRecorder(env)
+        res = run_episode(env, operator, env_seed, operator_seed=operator_seed, on_step=recorder)
+        if res["success"] or not job.require_success:
             break
     else:
         raise PhirlError(
             f"collect: demo_{job.index}: operator {job.operator_id} failed {attempts} episodes in a row"
         )
-    res = rec.pop("result")
-    rec["attrs"] = {
+    attrs = {
         "operator": job.operator_id,
         "skill": job.skill,
         "success": bool(res["success"]),
@@ -315,14 +378,13 @@ def _run_job(args: tuple[EnvKind, DemoJob]) -> dict[str, Any]:
         "drops": int(res["drops"]),
         "pauses": int(res["pauses"]),
     }
-    rec["index"] = job.index
-    rec["model_file"] = _WORKER["model_xml"]
-    rec["env_args"] = _WORKER["env_args"]
-    return rec
+    return job.index, recorder.record(f"demo_{job.index}", _WORKER["model_xml"], attrs), _WORKER["env_args"]
 
 
-def _results(env: EnvKind, jobs: list[DemoJob], workers: int) -> Iterator[dict[str, Any]]:
-    """Run the jobs, yielding results as they complete (any order)."""
+def _results(
+    env: EnvKind, jobs: list[DemoJob], workers: int
+) -> Iterator[tuple[int, RecordedDemo, dict[str, Any]]]:
+    """Run the jobs, yielding ``(index, demo, env_args)`` as they complete (any order)."""
     tasks = [(env, job) for job in jobs]
     if workers <= 1:
         try:
@@ -363,6 +425,36 @@ def check_output_path(out: Path) -> None:
         raise ConfigError(f"{out}: out: directory {existing} is not writable")
 
 
+def progress_bar(enabled: bool) -> Progress:
+    """The progress bar of a recording on stderr: episodes done, successes, time elapsed and remaining.
+
+    Add its task with a ``successes`` field (``bar.add_task(text, total=n, successes=0)``).
+
+    Args:
+        enabled: Show it; it shows only when stderr is a terminal too.
+    """
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[successes]} successful"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    console = Console(stderr=True)
+    return Progress(*columns, console=console, disable=not (enabled and console.is_terminal))
+
+
 def collect(
     env: EnvKind,
     preset: Preset,
@@ -391,20 +483,6 @@ def collect(
         ConfigError: Bad env, preset, ``n_demos``, ``workers`` or ``out``.
         PhirlError: A ph slot kept failing (should not happen with the proficient operator).
     """
-    import h5py
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    from phirl_gym.data._atomic import atomic_path
-    from phirl_gym.data.robomimic import DemoRecord, write_robomimic
-
     if int(workers) < 1:
         raise ConfigError(f"workers: must be >= 1, got {workers}")
     if n_demos is not None and int(n_demos) < 1:
@@ -414,45 +492,20 @@ def collect(
     jobs = plan_jobs(env, preset, n_demos, seed)
     workers = min(int(workers), len(jobs))
     start = time.perf_counter()
-    console = Console(stderr=True)
-    records: dict[int, dict[str, Any]] = {}
+    records: dict[int, RecordedDemo] = {}
+    env_args: dict[str, Any] = {}
     successes = 0
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[successes]} successful"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, console=console, disable=not (progress and console.is_terminal)) as bar:
+    with progress_bar(progress) as bar:
         task = bar.add_task(f"collect {env} {preset}", total=len(jobs), successes=0)
-        for rec in _results(env, jobs, workers):
-            records[rec["index"]] = rec
-            successes += bool(rec["attrs"]["success"])
+        for index, rec, recorded_in in _results(env, jobs, workers):
+            records[index], env_args = rec, recorded_in
+            successes += bool(rec.demo.attrs["success"])
             bar.update(task, advance=1, successes=successes)
     ordered = [records[j.index] for j in jobs]
-    demos = [
-        DemoRecord(
-            name=f"demo_{r['index']}",
-            obs=r["obs"],
-            next_obs=r["next_obs"],
-            actions=r["actions"],
-            rewards=r["rewards"],
-            dones=r["dones"],
-            states=r["states"],
-            model_file=r["model_file"],
-            attrs=r["attrs"],
-        )
-        for r in ordered
-    ]
+    demos = [r.demo for r in ordered]
     names = [d.name for d in demos]
     masks = split_masks(names, [j.skill for j in jobs], preset, seed)
-    with atomic_path(target) as tmp:
-        write_robomimic(tmp, demos, ordered[0]["env_args"], masks)
-        with h5py.File(tmp, "r+") as f:
-            for demo, rec in zip(demos, ordered, strict=True):
-                f[f"data/{demo.name}"].create_dataset(FINAL_STATE, data=rec["final_state"])
+    write_demos(target, ordered, env_args, masks)
     summary = CollectSummary(
         path=target,
         env=env,

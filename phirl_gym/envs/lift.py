@@ -237,7 +237,20 @@ class LiftEnv(ResumableEnv):
         """An RGB frame from the render camera, ``(height, width, 3)`` uint8; None without ``rgb_array``."""
         if self.render_mode != "rgb_array":
             return None
-        frame = self._env.sim.render(camera_name=self._camera, width=self._width, height=self._height)
+        return self.render_view(self._camera)
+
+    def render_view(self, camera: str) -> np.ndarray:
+        """An RGB frame from ``camera`` (e.g. ``"agentview"``, ``"frontview"``), ``(height, width, 3)`` uint8.
+
+        Raises:
+            ConfigError: The env was made without ``render_mode="rgb_array"``, or the camera is unknown.
+        """
+        if self.render_mode != "rgb_array":
+            raise ConfigError(f"{_ENV_NAME}: render_mode: rendering needs render_mode='rgb_array'")
+        names = self._env.sim.model.camera_names
+        if camera not in names:
+            raise ConfigError(f"{_ENV_NAME}: camera: {camera!r} is not one of {list(names)}")
+        frame = self._env.sim.render(camera_name=camera, width=self._width, height=self._height)
         return np.ascontiguousarray(frame[::-1], dtype=np.uint8)  # OpenGL rows run bottom-up
 
     def close(self) -> None:
