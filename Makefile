@@ -38,8 +38,9 @@ lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
+# Two workers, one per core; a file's tests stay on one worker (the learning tests run two trainings at once).
 test: build rust-test lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 # Skips the tests marked slow (long learning runs); CI runs everything through `make test`.
 test-quick: build

@@ -18,7 +18,7 @@ import numpy as np
 from scipy import stats
 
 from phirl_gym.data import load_annotations, read_robomimic
-from phirl_gym.data.annotate import make_env_from_args, oracle_progress, read_final_states
+from phirl_gym.data.annotate import oracle_at_boundaries
 
 
 def main() -> None:
@@ -30,19 +30,9 @@ def main() -> None:
     dataset = read_robomimic(args.dataset)
     annotations = load_annotations(args.annotations)
     annotations.validate_against(dataset)
-    final_states = read_final_states(args.dataset, list(annotations.demos))
-    env = make_env_from_args(dataset.env_args, args.dataset)
-    oracle, labels = [], []
-    try:
-        env.reset(seed=0)
-        obs_keys = [k for k in env.unwrapped.obs_keys if k in dataset.obs_keys]
-        for name, ann in annotations.demos.items():
-            boundaries = np.asarray(ann.boundaries())
-            final = final_states.get(name)
-            oracle.append(oracle_progress(env, dataset.demo(name), boundaries, final, obs_keys, args.dataset))
-            labels.append(np.asarray(ann.progress(), np.float64))
-    finally:
-        env.close()
+    truth = oracle_at_boundaries(args.dataset, dataset, {a.demo: a.boundaries() for a in annotations})
+    oracle = [truth[name] for name in annotations.demos]
+    labels = [np.asarray(ann.progress(), np.float64) for ann in annotations]
     gains = [np.concatenate([np.diff(x) for x in values]) for values in (oracle, labels)]
     levels = [np.concatenate(values) for values in (oracle, labels)]
     result = {

@@ -8,6 +8,11 @@ numbers summarise the agreement:
   (pooled over demos);
 - ``potential_rho``: Spearman's ρ between ``h`` and the progress at the boundaries (pooled over demos:
   a global order, not one per demo);
+- ``segment_rho_oracle`` and ``potential_rho_oracle``: the same two against the env's oracle progress at
+  the same boundaries instead of the annotators' labels. :func:`run_alignment` replays the demos' stored
+  states to read it; when they cannot be replayed both are None and ``oracle_unavailable`` says why. The
+  labels are noisy, so these measure the reward against the truth the labels estimate; the labels' own
+  agreement with the oracle bounds the first two (``experiments/alignment_ceiling.py``);
 - ``success_over_failure``: the fraction of (successful, failed) demo pairs in which the successful demo
   earns the higher return over its annotated span (None without both kinds). A demo is successful when
   its ``success`` attribute says so, else when its final progress is at least 90.
@@ -26,7 +31,8 @@ from scipy import stats
 from phirl_gym._core import RewardNet
 from phirl_gym.config import TrainerConfig
 from phirl_gym.data import load_annotations, read_robomimic, write_atomic
-from phirl_gym.errors import ConfigError
+from phirl_gym.data.annotate import oracle_at_boundaries
+from phirl_gym.errors import ConfigError, DatasetError
 from phirl_gym.run_files import REWARD_FILE, read_run_config
 from phirl_gym.wrappers import learned_reward, run_reward_kind
 
@@ -41,7 +47,12 @@ def demo_terms(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.nda
 
 
 def alignment(
-    net: RewardNet, dataset: Any, annotations: Any, kind: str = "f", obs_keys: list[str] | None = None
+    net: RewardNet,
+    dataset: Any,
+    annotations: Any,
+    kind: str = "f",
+    obs_keys: list[str] | None = None,
+    oracle: dict[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """The agreement of ``net`` with ``annotations`` on ``dataset`` (see the module docstring).
 
@@ -49,13 +60,15 @@ def alignment(
         net: The learned reward.
         dataset: A :class:`~phirl_gym.data.RobomimicDataset`.
         annotations: An :class:`~phirl_gym.data.AnnotationSet` of (some of) its demos.
-        kind: The reward summed: ``f`` or ``g``.
+        kind: The reward summed (a policy reward kind, e.g. ``f``).
         obs_keys: Observation keys of the net (default: the net's).
+        oracle: Demo name -> oracle progress at its annotated boundaries, for the ``_oracle`` measures.
     """
     annotations.validate_against(dataset)
     keys = obs_keys or net.obs_keys
     threshold = TrainerConfig.success_threshold
     seg_returns, gains, potentials, levels, totals, outcomes = [], [], [], [], [], []
+    true_gains, true_levels = [], []
     for name, ann in annotations.demos.items():
         states = dataset.demo_states(name, keys)
         boundaries, progress = np.asarray(ann.boundaries()), np.asarray(ann.progress(), np.float64)
@@ -64,6 +77,9 @@ def alignment(
         gains.extend(np.diff(progress))
         potentials.extend(h)
         levels.extend(progress)
+        if oracle is not None:
+            true_gains.extend(np.diff(oracle[name]))
+            true_levels.extend(oracle[name])
         totals.append(float(np.sum(returns)))
         flag = dataset.demo(name).attrs.get("success")
         outcomes.append(bool(flag) if flag is not None else bool(progress[-1] >= threshold))
@@ -77,6 +93,8 @@ def alignment(
         "reward": kind,
         "segment_rho": _spearman(seg_returns, gains),
         "potential_rho": _spearman(potentials, levels),
+        "segment_rho_oracle": _spearman(seg_returns, true_gains) if oracle is not None else None,
+        "potential_rho_oracle": _spearman(potentials, true_levels) if oracle is not None else None,
         "success_over_failure": float(np.mean(pairs)) if pairs else None,
         "worst_success_minus_best_failure": (min(won) - max(lost)) if won and lost else None,
     }
@@ -105,9 +123,17 @@ def run_alignment(
     if not model.exists():
         raise ConfigError(f"{run_dir}: not a finished training run (no {REWARD_FILE})")
     net = RewardNet.load(model)
-    data = read_robomimic(dataset, obs_keys=net.obs_keys)
-    result = alignment(net, data, load_annotations(annotations), kind=kind)
+    data, labels = read_robomimic(dataset), load_annotations(annotations)
+    labels.validate_against(data)
+    oracle, why_not = None, None
+    try:  # the oracle needs the demos' states to replay in a rebuilt env
+        oracle = oracle_at_boundaries(dataset, data, {a.demo: a.boundaries() for a in labels})
+    except DatasetError as err:
+        why_not = str(err)
+    result = alignment(net, data, labels, kind=kind, obs_keys=net.obs_keys, oracle=oracle)
     result.update({"run": str(run_dir), "dataset": str(dataset), "annotations": str(annotations)})
+    if why_not is not None:
+        result["oracle_unavailable"] = why_not
     if out is not None:
         write_atomic(out, json.dumps(result, indent=2))
     return result

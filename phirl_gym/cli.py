@@ -361,6 +361,8 @@ def _sweep(args: argparse.Namespace) -> int:
     if not args.report_only:
         _check(args.workers is None or args.workers >= 1, "--workers", f"must be >= 1, got {args.workers}")
         run_sweep(grid, args.out, address=args.address, workers=args.workers)
+    elif not Path(args.out).is_dir():
+        raise ConfigError(f"--out: {args.out} is not a sweep folder (nothing to report)")
     report = write_report(grid, args.out)
     print((Path(args.out) / "report.md").read_text())
     print(f"wrote {args.out}/report.md, report.json and {len(report['plots'])} plot(s)")
@@ -372,7 +374,8 @@ def _alignment(args: argparse.Namespace) -> int:
 
     out = args.out or str(Path(args.run) / "alignment.json")
     result = run_alignment(args.run, args.dataset, args.annotations, out)
-    shown = {k: result[k] for k in ("demos", "segment_rho", "potential_rho", "success_over_failure")}
+    names = ("demos", "segment_rho", "potential_rho", "segment_rho_oracle", "potential_rho_oracle")
+    shown = {k: result[k] for k in (*names, "success_over_failure")}
     print(" ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items()))
     print(f"wrote {out}")
     return 0

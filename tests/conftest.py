@@ -30,3 +30,11 @@ def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     collect("pointlift", "mh", data, n_demos=12, seed=0, progress=False)
     annotate(data, ann, fraction=0.25, seed=0, progress=False)
     return data, ann
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """Print every ``summary`` a test recorded (``record_property``), also from pytest-xdist's workers."""
+    for report in terminalreporter.stats.get("passed", []) + terminalreporter.stats.get("failed", []):
+        for name, value in getattr(report, "user_properties", []):
+            if name == "summary":
+                terminalreporter.write_line(str(value))

@@ -60,19 +60,28 @@ def train_args(data, ann, out, method="phirl", timesteps=30000, extra=()):
     ]
 
 
-def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path, capsys):
+def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path, record_property):
     data, ann = pointlift_data
-    rates, seconds = {}, {}
-    for method in ("phirl", "airl"):
-        start = time.perf_counter()
-        phirl(*train_args(data, ann, tmp_path / method, method=method))
-        rates[method] = evaluate_run(tmp_path / method, episodes=50, seed=0)["success_rate"]
-        seconds[method] = time.perf_counter() - start
-    with capsys.disabled():  # both figures appear in every `make test` log
-        print(
-            "\nPointLift, 25 demos (10% annotated), SAC 30k steps: "
-            + ", ".join(f"{m.upper()} success {rates[m]:.2f} ({seconds[m]:.0f} s)" for m in rates)
+    rates, seconds, start = {}, {}, time.perf_counter()
+    runs = {  # one per core: the two runs take as long as one
+        method: subprocess.Popen(
+            [sys.executable, "-m", "phirl_gym.cli", *train_args(data, ann, tmp_path / method, method=method)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
         )
+        for method in ("phirl", "airl")
+    }
+    for method, run in runs.items():
+        _, err = run.communicate()
+        assert run.returncode == 0, err
+        seconds[method] = time.perf_counter() - start
+        rates[method] = evaluate_run(tmp_path / method, episodes=50, seed=0)["success_rate"]
+    record_property(  # both figures appear in every `make test` log (tests/conftest.py prints them)
+        "summary",
+        "PointLift, 25 demos (10% annotated), SAC 30k steps: "
+        + ", ".join(f"{m.upper()} success {rates[m]:.2f} ({seconds[m]:.0f} s)" for m in rates),
+    )
     # the final policies (policy.zip), not the best evaluation during training
     assert rates["phirl"] >= 0.9 and rates["airl"] >= 0.9
     curve = np.genfromtxt(tmp_path / "phirl" / "eval_curve.csv", delimiter=",", names=True)
@@ -83,7 +92,15 @@ def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path, 
 def test_a_killed_run_resumes_to_the_uninterrupted_result(pointlift_data, tmp_path):
     data, ann = pointlift_data
     extra = ("--checkpoint-every", "2000", "--online-every", "1000")  # the online demos must resume too
-    phirl(*train_args(data, ann, tmp_path / "full", timesteps=5000, extra=extra))
+    full = subprocess.Popen(  # the uninterrupted run, on the other core meanwhile
+        [
+            sys.executable,
+            "-m",
+            "phirl_gym.cli",
+            *train_args(data, ann, tmp_path / "full", timesteps=5000, extra=extra),
+        ],
+        stdout=subprocess.DEVNULL,
+    )
 
     killed = tmp_path / "killed"
     proc = subprocess.Popen(
@@ -103,6 +120,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(pointlift_data, tmp_pa
     assert refused.returncode != 0 and "timesteps" in refused.stderr
 
     phirl(*train_args(data, ann, killed, timesteps=5000, extra=(*extra, "--resume")))
+    assert full.wait() == 0
     a = RewardNet.load(tmp_path / "full" / "reward.safetensors").state_dict()
     b = RewardNet.load(killed / "reward.safetensors").state_dict()
     for name in a:

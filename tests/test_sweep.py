@@ -63,6 +63,14 @@ def test_a_bad_grid_file_is_one_line_naming_the_file(tmp_path, capsys):
     assert "not valid TOML" in capsys.readouterr().err
 
 
+def test_a_report_of_a_folder_that_is_not_there_is_one_line(tmp_path, capsys):
+    missing = tmp_path / "nowhere"
+    assert main(["sweep", "--datasets", "ph:6", "--out", str(missing), "--report-only"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"phirl sweep: error: --out: {missing} is not a sweep folder (nothing to report)"
+    assert not missing.exists()
+
+
 def test_flags_build_or_override_a_grid(tmp_path):
     grid = grid_from_options(None, datasets="ph:25,lq:40", methods="phirl", seeds="0-4", timesteps=100)
     assert set(grid.datasets) == {"ph", "lq"} and grid.datasets["lq"].n_demos == 40
@@ -90,11 +98,15 @@ def test_a_sweep_runs_resumes_reports_and_survives_a_dead_worker(tmp_path):
     cell = json.loads((out / "ph/phirl/seed0/cell.json").read_text())
     assert cell["final"]["episodes"] == 3 and cell["curve"]["timesteps"] == [300, 600]
     assert cell["alignment"]["demos"] == 6  # the held-out set, every demo annotated
+    assert -1 <= cell["alignment"]["segment_rho_oracle"] <= 1  # its states replayed for the oracle
     assert not list((out / "ph/phirl/seed0").glob("checkpoint*"))  # a finished cell keeps no checkpoint
     report = write_report(grid, out)
     assert report["groups"]["ph/phirl"]["seeds"] == 1 and report["groups"]["ph/airl"]["failed"] == 1
+    oracle = report["groups"]["ph/phirl"]["segment_rho_oracle"]
+    assert oracle == cell["alignment"]["segment_rho_oracle"]
     text = (out / "report.md").read_text()
     assert "ph/phirl" in text and "(+1 failed)" in text and "best-of-run" in text
+    assert "segment ρ (labels / oracle)" in text and f"/ {oracle:.2f} |" in text
     assert (out / "curves_ph.png").read_bytes()[:4] == b"\x89PNG"
 
     again = run_sweep(grid, out, workers=2, say=lambda _: None)  # the finished cell kept, the failed rerun

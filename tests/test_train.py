@@ -182,6 +182,46 @@ def test_alignment_scores_a_run_on_held_out_demos(tiny_data, tmp_path):
         and -1.0 <= result["potential_rho"] <= 1.0
     )
     assert main(["alignment", str(tmp_path), "--dataset", str(data), "--annotations", str(ann)]) == 2
+    assert -1.0 <= result["segment_rho_oracle"] <= 1.0 and -1.0 <= result["potential_rho_oracle"] <= 1.0
+    import shutil
+
+    import h5py
+
+    from phirl_gym.alignment import run_alignment
+
+    stateless = tmp_path / "no_states.hdf5"
+    shutil.copy(data, stateless)
+    with h5py.File(stateless, "r+") as f:
+        for demo in f["data"].values():
+            del demo["states"]
+    blind = run_alignment(run, stateless, ann)
+    assert blind["segment_rho"] == result["segment_rho"] and blind["segment_rho_oracle"] is None
+    assert "states: missing" in blind["oracle_unavailable"]
+
+
+def test_alignment_scores_against_the_oracle_it_reads_by_replaying_the_states(tiny_data):
+    from phirl_gym import RewardNet
+    from phirl_gym.alignment import alignment
+    from phirl_gym.data import load_annotations, read_robomimic
+    from phirl_gym.data.annotate import oracle_at_boundaries
+
+    data_path, ann_path = tiny_data
+    data, ann = read_robomimic(data_path), load_annotations(ann_path)
+    oracle = oracle_at_boundaries(data_path, data, {d.demo: d.boundaries() for d in ann})
+    labels = np.concatenate([d.progress() for d in ann])
+    truth = np.concatenate([oracle[d.demo] for d in ann])
+    assert 1.0 < np.abs(truth - labels).mean() < 15.0  # the simulated annotators' noise and biases
+    won = [d.demo for d in ann if data.demo(d.demo).attrs["success"]]
+    assert won and all(oracle[name][-1] == 100.0 for name in won)  # successful demos end lifted
+    net = RewardNet(data.demo_states(data.names[0]).shape[1], hidden=(8,), obs_keys=data.obs_keys)
+    own = alignment(net, data, ann, oracle={d.demo: d.progress() for d in ann})
+    assert (
+        own["segment_rho_oracle"] == own["segment_rho"]
+        and own["potential_rho_oracle"] == own["potential_rho"]
+    )
+    scored = alignment(net, data, ann, oracle=oracle)
+    assert scored["segment_rho_oracle"] != scored["segment_rho"]
+    assert alignment(net, data, ann)["segment_rho_oracle"] is None
 
 
 def test_the_paper_reading_stays_available_beside_the_measured_defaults():

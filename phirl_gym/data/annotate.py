@@ -174,6 +174,53 @@ def read_final_states(path: str | os.PathLike[str], names: Sequence[str]) -> dic
     return out
 
 
+def replay_keys(env: Any, dataset: Any, where: str, seed: int = 0) -> list[str]:
+    """Reset ``env`` and return the observation keys it shares with ``dataset`` (to check replays with).
+
+    Raises:
+        DatasetError: They share none.
+    """
+    env.reset(seed=int(seed))
+    obs_keys = [k for k in env.unwrapped.obs_keys if k in dataset.obs_keys]
+    if not obs_keys:
+        raise DatasetError(
+            f"{where}: obs: none of the env's observation keys {env.unwrapped.obs_keys} is in the file"
+        )
+    return obs_keys
+
+
+def oracle_at_boundaries(
+    dataset_path: str | os.PathLike[str], dataset: Any, boundaries: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """The env's oracle progress at given boundary states of a dataset's demos, by replaying them.
+
+    Args:
+        dataset_path: The dataset file (for its final states and error messages).
+        dataset: The dataset, read from it.
+        boundaries: Demo name -> state indices.
+
+    Returns:
+        Demo name -> oracle progress at each boundary, clipped to [0, 100].
+
+    Raises:
+        DatasetError: The env cannot be rebuilt, or a state is missing or does not reproduce its
+            observation (see :func:`oracle_progress`).
+    """
+    where = Path(dataset_path).name
+    final_states = read_final_states(dataset_path, list(boundaries))
+    env = make_env_from_args(dataset.env_args, where)
+    try:
+        keys = replay_keys(env, dataset, where)
+        return {
+            name: np.clip(
+                oracle_progress(env, dataset.demo(name), b, final_states.get(name), keys, where), 0, 100
+            )
+            for name, b in boundaries.items()
+        }
+    finally:
+        env.close()
+
+
 def oracle_progress(
     env: Any,
     record: Any,
@@ -277,12 +324,7 @@ def annotate(
     console = Console(stderr=True)
     demos: dict[str, DemoAnnotation] = {}
     try:
-        env.reset(seed=int(seed))
-        obs_keys = [k for k in env.unwrapped.obs_keys if k in dataset.obs_keys]
-        if not obs_keys:
-            raise DatasetError(
-                f"{where}: obs: none of the env's observation keys {env.unwrapped.obs_keys} is in the file"
-            )
+        obs_keys = replay_keys(env, dataset, where, seed)
         columns = (
             TextColumn("[bold]{task.description}"),
             BarColumn(),

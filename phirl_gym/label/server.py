@@ -130,6 +130,7 @@ def create_app(session: LabelSession, port: int) -> FastAPI:
         if not isinstance(body, dict) or set(body) != {"annotator", "values"}:
             raise HTTPException(400, 'body: expected {"annotator": name, "values": [one per boundary]}')
         ann = store.save(demo, body["annotator"], body["values"])
+        print(f"phirl label: saved {demo} by {body['annotator']} to {store.out}", flush=True)
         return {"demo": demo, "labelled_by": ann.annotator_ids, "progress": ann.progress().tolist()}
 
     @app.get("/api/agreement")

@@ -39,6 +39,16 @@ def _ci95(values: list[float]) -> tuple[float, float]:
     return half, sd
 
 
+#: The alignment measures a group reports (``phirl alignment`` on the held-out set), averaged over seeds.
+_ALIGNMENT = (
+    "segment_rho",
+    "potential_rho",
+    "segment_rho_oracle",
+    "potential_rho_oracle",
+    "success_over_failure",
+)
+
+
 def _seed_stats(result: dict[str, Any]) -> dict[str, Any]:
     steps = np.asarray(result["curve"]["timesteps"], float)
     success = np.asarray(result["curve"]["success_rate"], float)
@@ -54,9 +64,7 @@ def _seed_stats(result: dict[str, Any]) -> dict[str, Any]:
         "stable": bool(len(last_third) and last_third.min() >= SOLVED),
         "steps_to_solved": float(steps[solved[0]]) if len(solved) else None,
         "held_after_solved": float(success[solved[0] :].mean()) if len(solved) else None,
-        "segment_rho": align.get("segment_rho"),
-        "potential_rho": align.get("potential_rho"),
-        "success_over_failure": align.get("success_over_failure"),
+        **{k: align.get(k) for k in _ALIGNMENT},
     }
 
 
@@ -82,10 +90,7 @@ def _group(seeds: list[dict[str, Any]], failed: int) -> dict[str, Any]:
         "steps_to_solved": _mean(reached),
         "solved_seeds": len(reached),
         "best_of_run": _mean([s["best_of_run"] for s in seeds]),
-        **{
-            k: _mean([s[k] for s in seeds])
-            for k in ("held_after_solved", "segment_rho", "potential_rho", "success_over_failure")
-        },
+        **{k: _mean([s[k] for s in seeds]) for k in ("held_after_solved", *_ALIGNMENT)},
         "per_seed": seeds,
     }
 
@@ -135,7 +140,7 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
 def _table(groups: dict[str, Any]) -> list[str]:
     lines = [
         "| group | seeds | **final success** (95% CI) | env reward | stable seeds | steps to 80% | held | "
-        "segment ρ | potential ρ | S>F | best-of-run (eval max) |",
+        "segment ρ (labels / oracle) | potential ρ (labels / oracle) | S>F | best-of-run (eval max) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, g in groups.items():
@@ -147,7 +152,9 @@ def _table(groups: dict[str, Any]) -> list[str]:
             f"| {name} | {seeds} | **{_fmt(g['final_success'])}** ± {g['final_success_ci95']:.2f} | "
             f"{_fmt(g['env_reward'], '.1f')} | {g['stable_seeds']}/{g['seeds']} | {steps} | "
             f"{_fmt(g['held_after_solved'])} | "
-            f"{_fmt(g['segment_rho'])} | {_fmt(g['potential_rho'])} | {_fmt(g['success_over_failure'])} | "
+            f"{_fmt(g['segment_rho'])} / {_fmt(g['segment_rho_oracle'])} | "
+            f"{_fmt(g['potential_rho'])} / {_fmt(g['potential_rho_oracle'])} | "
+            f"{_fmt(g['success_over_failure'])} | "
             f"{_fmt(g['best_of_run'])} |"
         )
     return lines
@@ -161,7 +168,8 @@ def _markdown(grid: Grid, results: dict[str, Any]) -> str:
         f"run is evaluated on {grid.episodes} deterministic episodes. Stable: every evaluation in the last "
         f"third of training reached {SOLVED}. Held: mean success of the evaluations from the first one at "
         f"{SOLVED} on (1: never dropped again). Segment ρ, potential ρ and S>F (successful demos out-earning "
-        "failed ones) are measured on a held-out dataset. Best-of-run is the best evaluation during training "
+        "failed ones) are measured on a held-out dataset, ρ against its annotators' labels and against the "
+        "env's oracle progress at the same boundaries. Best-of-run is the best evaluation during training "
         "(fewer episodes; for reference only, not the result).",
         "",
         *_table(results["groups"]),
