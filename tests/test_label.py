@@ -220,3 +220,22 @@ def test_with_a_run_the_page_gets_its_potential_and_reward_along_the_demo(datase
     steps = net.shaped(states[:-1], states[1:], np.zeros(len(states) - 1, np.float32))
     np.testing.assert_allclose(curves["cumulative_reward"], np.r_[0, np.cumsum(steps)], atol=1e-3)
     assert make_client(dataset, tmp_path / "ann.json").get("/api/demos/demo_0/curves").status_code == 404
+
+
+def test_a_state_that_does_not_replay_its_observation_is_refused_not_shown(dataset, tmp_path):
+    import shutil
+
+    import h5py
+
+    moved = tmp_path / "moved.hdf5"
+    shutil.copy(dataset, moved)
+    with h5py.File(moved, "r+") as f:
+        f["data/demo_0/states"][3, :3] += 0.2  # the gripper elsewhere than the stored observation says
+    client = make_client(moved, tmp_path / "ann.json")
+    assert client.get("/api/demos/demo_0/frames/2").status_code == 200
+    refused = client.get("/api/demos/demo_0/frames/3")
+    assert refused.status_code == 400
+    assert (
+        "moved.hdf5: data/demo_0/states[3]: restoring it does not reproduce its obs"
+        in refused.json()["detail"]
+    )

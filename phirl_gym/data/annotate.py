@@ -33,7 +33,7 @@ The env is rebuilt from the dataset's ``env_args``: robosuite ``Lift`` (``env_ty
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -221,21 +221,28 @@ def oracle_at_boundaries(
         env.close()
 
 
-def oracle_progress(
+def restore_states(
     env: Any,
     record: Any,
-    boundaries: np.ndarray,
+    indices: Iterable[int],
     final_state: np.ndarray | None,
     obs_keys: list[str],
     where: str,
-) -> np.ndarray:
-    """Oracle progress at each boundary state of ``record``, checking each restored state."""
+) -> Iterator[int]:
+    """Restore each state ``t`` of ``record`` in turn (``N``: its final state), checking each one.
+
+    Yields each index once the env holds that state, so the caller can read it (progress, a frame).
+
+    Raises:
+        DatasetError: The demo has no states, their width is not the simulator's, or a restored state
+            does not reproduce its stored observation (another simulator model or version).
+    """
     u = env.unwrapped
     states = np.asarray(record.states)
     n = record.num_samples
     prefix = f"{where}: data/{record.name}"
     if states.ndim != 2 or states.shape[1] == 0:
-        raise DatasetError(f"{prefix}/states: missing; annotate restores simulator states to label them")
+        raise DatasetError(f"{prefix}/states: missing; replaying the demo needs its simulator states")
     want = u.get_state().shape[0]
     for field, width in (
         ("states", states.shape[1]),
@@ -250,14 +257,13 @@ def oracle_progress(
     def stored(group: dict[str, np.ndarray], t: int) -> np.ndarray:
         return np.concatenate([np.asarray(group[k][t], dtype=np.float32).reshape(-1) for k in obs_keys])
 
-    progress = np.empty(len(boundaries))
-    for i, b in enumerate(int(x) for x in boundaries):
-        if b < n:
-            state, expected, field = states[b], stored(record.obs, b), f"states[{b}]"
+    for t in (int(x) for x in indices):
+        if t < n:
+            state, expected, field = states[t], stored(record.obs, t), f"states[{t}]"
         elif final_state is not None:
             state, expected, field = final_state, stored(record.next_obs, n - 1), FINAL_STATE
-        else:  # pragma: no cover - boundaries stop at N - 1 without a final state
-            raise DatasetError(f"{prefix}/{FINAL_STATE}: missing for boundary {b}")
+        else:
+            raise DatasetError(f"{prefix}/{FINAL_STATE}: missing for state {t}")
         obs = np.asarray(u.set_state(state), dtype=np.float32)
         err = float(np.max(np.abs(obs - expected)))
         if not np.isfinite(err) or err > REPLAY_TOLERANCE:
@@ -266,8 +272,20 @@ def oracle_progress(
                 f"{prefix}/{field}: restoring it does not reproduce its {observed} (max difference "
                 f"{err:.3g}); the dataset was recorded with another simulator model or version"
             )
-        progress[i] = float(u.progress())
-    return progress
+        yield t
+
+
+def oracle_progress(
+    env: Any,
+    record: Any,
+    boundaries: np.ndarray,
+    final_state: np.ndarray | None,
+    obs_keys: list[str],
+    where: str,
+) -> np.ndarray:
+    """Oracle progress at each boundary state of ``record``, checking each restored state."""
+    restored = restore_states(env, record, boundaries, final_state, obs_keys, where)
+    return np.array([float(env.unwrapped.progress()) for _ in restored])
 
 
 def annotate(

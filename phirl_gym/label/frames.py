@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 
 from phirl_gym.data._atomic import write_atomic
-from phirl_gym.data.annotate import make_env_from_args, read_final_states
+from phirl_gym.data.annotate import make_env_from_args, read_final_states, replay_keys, restore_states
 from phirl_gym.data.robomimic import RobomimicDataset
-from phirl_gym.errors import ConfigError, DatasetError, PhirlError
+from phirl_gym.errors import ConfigError, PhirlError
 
 #: Lift cameras shown side by side unless asked otherwise: the close view of the table, the whole robot.
 DEFAULT_CAMERAS: tuple[str, ...] = ("agentview", "frontview")
@@ -85,6 +85,7 @@ class FrameRenderer:
             queue.PriorityQueue()
         )
         self._order = itertools.count()
+        self._keys: list[str] = []
         self._ready: Future[None] = Future()
         self._thread = threading.Thread(target=self._work, name="phirl-frames", daemon=True)
         self._thread.start()
@@ -146,7 +147,7 @@ class FrameRenderer:
     def _work(self) -> None:
         try:
             env = make_env_from_args(self.dataset.env_args, self.path.name, render_mode="rgb_array")
-            env.reset(seed=0)
+            self._keys = replay_keys(env, self.dataset, self.path.name)
             for camera in self.cameras if self.is_lift else ():
                 env.unwrapped.render_view(camera)  # checks the camera and warms the renderer
         except Exception as exc:
@@ -180,13 +181,9 @@ class FrameRenderer:
                 future.set_exception(self._ready.exception() or PhirlError("no renderer"))
 
     def _render(self, env: Any, demo: str, t: int) -> bytes:
-        record = self.dataset.demo(demo)
-        state = record.states[t] if t < record.num_samples else self._final_states[demo]
-        if np.asarray(state).size == 0:
-            raise DatasetError(
-                f"{self.path.name}: data/{demo}/states: missing; frames replay simulator states"
-            )
-        env.unwrapped.set_state(state)
+        final = self._final_states.get(demo)
+        for _ in restore_states(env, self.dataset.demo(demo), [t], final, self._keys, self.path.name):
+            pass  # the env now holds state t, checked against its stored observation
         if self.is_lift:
             image = np.concatenate([env.unwrapped.render_view(c) for c in self.cameras], axis=1)
         else:
