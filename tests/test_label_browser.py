@@ -1,13 +1,15 @@
 """`phirl label` driven in a real headless browser (Debian's chromium through chromedriver).
 
-Without chromium and chromedriver these tests skip with one line, unless PHIRL_REQUIRE_BROWSER is set
-(`.ci/run` sets it after installing them), when they fail instead.
+Without chromium and chromedriver (or, for the Lift frames, MuJoCo's OSMesa backend) these tests skip
+with one line, unless PHIRL_REQUIRE_BROWSER is set (`.ci/run` sets it after installing them), when they
+fail instead.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes.util
 import io
 import os
 import queue
@@ -29,13 +31,20 @@ CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 WAIT = 60
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    if not (CHROMIUM and DRIVER):
-        reason = "chromium or chromedriver not found (Debian: apt-get install chromium chromium-driver)"
+def require(present: bool, reason: str) -> None:
+    """Skip without ``present``, or fail where the packages must be there (PHIRL_REQUIRE_BROWSER)."""
+    if not present:
         if os.environ.get("PHIRL_REQUIRE_BROWSER"):
             pytest.fail(reason)
         pytest.skip(reason)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    require(
+        bool(CHROMIUM and DRIVER),
+        "chromium or chromedriver not found (Debian: apt-get install chromium chromium-driver)",
+    )
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -178,6 +187,10 @@ def test_a_person_labels_demos_with_the_keyboard_and_training_accepts_the_file(b
 def test_a_lift_demo_shows_the_robot_and_the_cube(browser, tmp_path):
     from phirl_gym.data.collect import collect
 
+    gl = "MUJOCO_GL" in os.environ or ctypes.util.find_library("OSMesa") is not None
+    require(
+        gl, "no OpenGL for Lift frames: MUJOCO_GL unset and no libOSMesa (Debian: apt-get install libosmesa6)"
+    )
     dataset = tmp_path / "lift.hdf5"
     collect("lift", "ph", dataset, n_demos=1, seed=0, progress=False)
     with label_server(dataset, tmp_path / "ann.json") as url:
