@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, HTTPException, Request
+from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
@@ -27,7 +27,7 @@ from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoin
 from phirl_gym.errors import PhirlError
 from phirl_gym.label.curves import RunCurves
 from phirl_gym.label.frames import FrameRenderer
-from phirl_gym.label.store import LabelStore
+from phirl_gym.label.store import LabelStore, LabelTask
 
 STATIC_DIR = Path(__file__).with_name("static")
 #: Frames of a dataset never change while its file is unchanged (the cache key changes with it).
@@ -69,12 +69,6 @@ def create_app(session: LabelSession, port: int) -> FastAPI:
     app = FastAPI(title="phirl label", docs_url=None, redoc_url=None, openapi_url=None)
     app.add_middleware(LocalOnly, port=port)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    store, frames = session.store, session.frames
-
-    def task(demo: str) -> Any:
-        if demo not in store.tasks:
-            raise HTTPException(404, f"demo {demo!r} is not one of this session's demos")
-        return store.tasks[demo]
 
     @app.exception_handler(PhirlError)
     async def refused(_: Request, exc: PhirlError) -> JSONResponse:
@@ -84,7 +78,20 @@ def create_app(session: LabelSession, port: int) -> FastAPI:
     def page() -> FileResponse:
         return FileResponse(STATIC_DIR / "index.html")
 
-    @app.get("/api/session")
+    app.include_router(_demo_routes(session), prefix="/api")
+    return app
+
+
+def _demo_routes(session: LabelSession) -> APIRouter:
+    """The ``/api`` routes: the session, each demo (its labels, frames, curves), saving, agreement."""
+    router, store, frames = APIRouter(), session.store, session.frames
+
+    def task(demo: str) -> LabelTask:
+        if demo not in store.tasks:
+            raise HTTPException(404, f"demo {demo!r} is not one of this session's demos")
+        return store.tasks[demo]
+
+    @router.get("/session")
     def describe() -> dict[str, Any]:
         return {
             "dataset": store.dataset_path.name,
@@ -96,31 +103,31 @@ def create_app(session: LabelSession, port: int) -> FastAPI:
             "demos": store.summary(),
         }
 
-    @app.get("/api/demos/{demo}")
+    @router.get("/demos/{demo}")
     def demo_info(demo: str) -> dict[str, Any]:
-        boundaries = task(demo).boundaries
+        boundaries = list(task(demo).boundaries)
         frames.prefetch(demo)
         return {
             "demo": demo,
-            "boundaries": list(boundaries),
+            "boundaries": boundaries,
             "n_frames": frames.n_frames(demo),
             "labels": store.labels(demo),
         }
 
-    @app.get("/api/demos/{demo}/frames/{t}")
+    @router.get("/demos/{demo}/frames/{t}")
     def frame(demo: str, t: int) -> Response:
         task(demo)
         data = frames.frame(demo, t)
         return Response(data, media_type=frames.media_type, headers={"Cache-Control": _FRAME_CACHE_CONTROL})
 
-    @app.get("/api/demos/{demo}/curves")
+    @router.get("/demos/{demo}/curves")
     def curves(demo: str) -> dict[str, Any]:
         task(demo)
         if session.curves is None:
             raise HTTPException(404, "no --run given")
         return session.curves.along(demo)
 
-    @app.post("/api/demos/{demo}/labels")
+    @router.post("/demos/{demo}/labels")
     async def save(demo: str, request: Request) -> dict[str, Any]:
         task(demo)
         try:
@@ -133,11 +140,11 @@ def create_app(session: LabelSession, port: int) -> FastAPI:
         print(f"phirl label: saved {demo} by {body['annotator']} to {store.out}", flush=True)
         return {"demo": demo, "labelled_by": ann.annotator_ids, "progress": ann.progress().tolist()}
 
-    @app.get("/api/agreement")
+    @router.get("/agreement")
     def agreement() -> list[dict[str, Any]]:
         return store.agreement()
 
-    return app
+    return router
 
 
 __all__ = ["STATIC_DIR", "LabelSession", "LocalOnly", "create_app"]
