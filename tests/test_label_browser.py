@@ -28,7 +28,7 @@ from phirl_gym.data import load_annotations
 from phirl_gym.data.annotate import equal_boundaries
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
-WAIT = 60
+WAIT = 180  # seconds; generous, since CI runs other tests (and trainings) beside these
 
 
 def require(present: bool, reason: str) -> None:
