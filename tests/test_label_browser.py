@@ -153,6 +153,8 @@ def test_a_person_labels_demos_with_the_keyboard_and_training_accepts_the_file(b
         assert labels.boundaries().tolist() == equal_boundaries(last, 4).tolist()
 
         wait_for(browser, lambda d: text(d, "demo-name") == "demo_1", "the next demo")
+        ActionChains(browser).send_keys(Keys.ARROW_RIGHT).perform()  # the arrows step the new demo at once
+        assert text(browser, "frame-index").startswith("1 / ")
         before = out.read_bytes()
         enter_values(browser, [0, 150, 50, 80, 100])
         assert save(browser, "150 is not a progress in [0, 100]") == "error"

@@ -132,6 +132,7 @@ async function openDemo(demo) {
   renderDemoList();
   say("");
   seek(0);
+  if (document.activeElement instanceof HTMLElement) document.activeElement.blur(); // arrows step the new demo
 }
 
 function enteredValues() {
@@ -228,8 +229,8 @@ async function showAgreement() {
 
 function onKey(event) {
   if (!state.info) return;
-  const typing = event.target instanceof HTMLInputElement && event.target.type !== "range";
-  if (typing) return;
+  // a focused field or button keeps its own keys (the scrub bar steps by itself, a slider sets its value)
+  if (event.target.closest && event.target.closest("input, button, textarea, select")) return;
   const step = event.shiftKey ? 10 : 1;
   const bounds = state.info.boundaries;
   if (event.key === "ArrowRight") seek(state.t + step);
