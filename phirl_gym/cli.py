@@ -260,6 +260,7 @@ def _label(args: argparse.Namespace) -> int:
 
 
 def _add_label_parser(sub: Any) -> None:
+    from phirl_gym.data.annotate import DEFAULT_SEGMENTS
     from phirl_gym.label.frames import DEFAULT_CAMERAS
 
     label = sub.add_parser("label", help="a local web page where people label the progress of demos")
@@ -269,7 +270,7 @@ def _add_label_parser(sub: Any) -> None:
     )
     label.add_argument("--fraction", type=float, default=None, help="share of demos to label (default 0.1)")
     label.add_argument("--demos", metavar="D,...", help="the demos to label instead, e.g. demo_3,demo_7")
-    label.add_argument("--segments", type=int, default=10, help="equal segments per new demo")
+    label.add_argument("--segments", type=int, default=DEFAULT_SEGMENTS, help="equal segments per new demo")
     label.add_argument("--annotator", default="annotator", metavar="NAME", help="your name in the file")
     label.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: a free one)")
     label.add_argument("--run", metavar="RUN", help="draw this run's learned reward along each demo")

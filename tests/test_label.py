@@ -70,8 +70,8 @@ def test_a_saved_label_lands_in_the_annotation_file_that_training_reads(dataset,
 @pytest.mark.parametrize(
     ("values", "word"),
     [
-        ([0, 20, 45, 80, 150], "[4]: 150 is not a progress in [0, 100]"),
-        ([0, 20, 45, 80, -1], "[4]: -1 is not a progress"),
+        ([0, 20, 45, 80, 150], "[4]: 150.0 outside [0, 100]"),
+        ([0, 20, 45, 80, -1], "[4]: -1.0 outside [0, 100]"),
         ([0, 20, 45, 80], "expected 5 values (one per boundary), got 4"),
         ([0, 20, None, 80, 100], "[2]: expected a number, got None"),
         ([0, 20, "x", 80, 100], "[2]: expected a number, got 'x'"),
@@ -92,7 +92,8 @@ def test_nan_unknown_demos_bad_names_and_bad_bodies_are_refused(dataset, tmp_pat
     out = tmp_path / "ann.json"
     client = make_client(dataset, out)
     nan = '{"annotator": "alice", "values": [0, 1, NaN, 3, 4]}'
-    assert "nan is not a progress" in client.post("/api/demos/demo_0/labels", content=nan).json()["detail"]
+    refused = client.post("/api/demos/demo_0/labels", content=nan).json()["detail"]
+    assert "nan is not a finite progress" in refused
     assert post(client, "demo_5", "alice", [0, 1, 2, 3, 4]).status_code == 404  # not in the session
     assert client.get("/api/demos/demo_5/frames/0").status_code == 404
     assert client.get("/api/demos/..%2F..%2Fetc/frames/0").status_code == 404

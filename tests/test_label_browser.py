@@ -157,7 +157,7 @@ def test_a_person_labels_demos_with_the_keyboard_and_training_accepts_the_file(b
         assert text(browser, "frame-index").startswith("1 / ")
         before = out.read_bytes()
         enter_values(browser, [0, 150, 50, 80, 100])
-        assert save(browser, "150 is not a progress in [0, 100]") == "error"
+        assert save(browser, "[1]: 150.0 outside [0, 100]") == "error"
         assert out.read_bytes() == before
 
         name = browser.find_element("id", "annotator")

@@ -194,18 +194,8 @@ def test_a_fresh_run_takes_labelled_rollouts_but_airl_refuses_them(
     tiny_data, labelled, annotated_counts, tmp_path, capsys
 ):
     data, ann = tiny_data
-    fresh = [
-        "train",
-        "--env",
-        "pointlift",
-        "--dataset",
-        str(data),
-        "--annotations",
-        str(ann),
-        "--timesteps",
-        "50",
-    ]
-    common = [*fresh, "--checkpoint-every", "0", "--eval-every", "0", "--no-progress"]
+    common = ["train", "--env", "pointlift", "--dataset", str(data), "--annotations", str(ann)]
+    common += ["--timesteps", "50", "--checkpoint-every", "0", "--eval-every", "0", "--no-progress"]
     assert main([*common, "--out", str(tmp_path / "p"), "--online-demos", *map(str, labelled)]) == 0
     assert annotated_counts == [len(load_annotations(ann).demos) + 3]
     out = tmp_path / "a"

@@ -63,6 +63,7 @@ __all__ = [
     "AnnotationSet",
     "DemoAnnotation",
     "Segment",
+    "check_progress",
     "load_annotations",
     "save_annotations",
     "to_annotated_demos",
@@ -101,7 +102,8 @@ class Segment:
         }
 
 
-def _check_progress(value: Any, where: str) -> float:
+def check_progress(value: Any, where: str) -> float:
+    """``value`` as a float when it is a finite progress in [0, 100]; else an AnnotationError at ``where``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise AnnotationError(f"{where}: expected a number, got {value!r}")
     value = float(value)
@@ -220,8 +222,8 @@ class DemoAnnotation:
             at = f"{where}.segments[{k}]"
             _check_step(seg.start_step, f"{at}.start_step")
             _check_step(seg.end_step, f"{at}.end_step")
-            _check_progress(seg.start_progress, f"{at}.start_progress")
-            _check_progress(seg.end_progress, f"{at}.end_progress")
+            check_progress(seg.start_progress, f"{at}.start_progress")
+            check_progress(seg.end_progress, f"{at}.end_progress")
             if seg.end_step <= seg.start_step:
                 raise AnnotationError(
                     f"{at}.end_step: {seg.end_step} not after start_step {seg.start_step} "
@@ -256,7 +258,7 @@ class DemoAnnotation:
                     raise AnnotationError(
                         f"{where}.labels.{a}: {len(vals)} values for {len(mean)} boundaries"
                     )
-                stack.append([_check_progress(v, f"{where}.labels.{a}[{i}]") for i, v in enumerate(vals)])
+                stack.append([check_progress(v, f"{where}.labels.{a}[{i}]") for i, v in enumerate(vals)])
             label_mean = np.mean(np.array(stack, dtype=np.float64), axis=0)
             worst = int(np.argmax(np.abs(label_mean - mean)))
             if abs(label_mean[worst] - mean[worst]) > _MEAN_TOL:
@@ -455,8 +457,8 @@ def _segment_fields(raw: Any, where: str) -> tuple[int, int, float, float]:
     return (
         _check_step(raw["start_step"], f"{where}.start_step"),
         _check_step(raw["end_step"], f"{where}.end_step"),
-        _check_progress(raw["start_progress"], f"{where}.start_progress"),
-        _check_progress(raw["end_progress"], f"{where}.end_progress"),
+        check_progress(raw["start_progress"], f"{where}.start_progress"),
+        check_progress(raw["end_progress"], f"{where}.end_progress"),
     )
 
 
@@ -518,7 +520,7 @@ def _load_project(path: Path, obj: dict[str, Any]) -> AnnotationSet:
 def _label_list(raw: Any, where: str) -> list[float]:
     if not isinstance(raw, list):
         raise AnnotationError(f"{where}: expected a list of progress values")
-    return [_check_progress(v, f"{where}[{i}]") for i, v in enumerate(raw)]
+    return [check_progress(v, f"{where}[{i}]") for i, v in enumerate(raw)]
 
 
 def _is_demo_name(name: str) -> bool:

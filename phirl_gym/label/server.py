@@ -96,7 +96,6 @@ def _demo_routes(session: LabelSession) -> APIRouter:
         return {
             "dataset": store.dataset_path.name,
             "out": str(store.out),
-            "env": store.dataset.env_args.get("env_name"),
             "annotator": session.annotator,
             "has_run": session.curves is not None,
             "caption": frames.caption,

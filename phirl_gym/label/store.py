@@ -9,7 +9,6 @@ labelled with, so every annotator labels the same states; its progress is the me
 
 from __future__ import annotations
 
-import math
 import re
 import threading
 from collections.abc import Sequence
@@ -21,7 +20,13 @@ from typing import Any
 import numpy as np
 
 from phirl_gym.data.annotate import DEFAULT_SEGMENTS, equal_boundaries, pick_demos, read_final_states
-from phirl_gym.data.annotations import AnnotationSet, DemoAnnotation, load_annotations, save_annotations
+from phirl_gym.data.annotations import (
+    AnnotationSet,
+    DemoAnnotation,
+    check_progress,
+    load_annotations,
+    save_annotations,
+)
 from phirl_gym.data.robomimic import RobomimicDataset
 from phirl_gym.errors import AnnotationError, ConfigError
 
@@ -49,14 +54,7 @@ def check_values(values: Any, n_boundaries: int, where: str) -> list[float]:
     if not isinstance(values, list) or len(values) != n_boundaries:
         count = len(values) if isinstance(values, list) else type(values).__name__
         raise AnnotationError(f"{where}: expected {n_boundaries} values (one per boundary), got {count}")
-    out = []
-    for i, value in enumerate(values):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise AnnotationError(f"{where}[{i}]: expected a number, got {value!r}")
-        if not math.isfinite(value) or not 0.0 <= value <= 100.0:
-            raise AnnotationError(f"{where}[{i}]: {value} is not a progress in [0, 100]")
-        out.append(float(value))
-    return out
+    return [check_progress(value, f"{where}[{i}]") for i, value in enumerate(values)]
 
 
 def choose_demos(
