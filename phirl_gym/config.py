@@ -64,6 +64,10 @@ class TrainerConfig:
     """Adam epsilon."""
     weight_decay: float = 0.0
     """L2 weight decay added to the gradient (torch.optim.Adam semantics)."""
+    potential_decay: float = 0.0
+    """L2 weight decay of the potential ``h`` in the shaping steps only (added to its gradient there, on
+    top of ``weight_decay``): fitted to a few annotated demos, ``h`` otherwise overfits their labels the
+    longer it is shaped (docs/experiments.md, section 26)."""
     disc_trains_potential: bool = True
     """Whether the discriminator's gradient reaches the potential ``h``. False: ``h`` is trained by the
     progress shaping alone (eq. 7 and any target-``f`` term), so ``f = g + γh' − h`` is AIRL's ``g`` plus
@@ -99,6 +103,10 @@ class TrainerConfig:
     """Weight of eq. 8, successful demos out-earn failed ones (hinge on demo returns)."""
     progress_scale: float = 10.0
     """kappa: each loss is minimised when a segment's return equals kappa * (progress delta / 100)."""
+    potential_scale: float = 1.0
+    """tau: eq. 7 compares ``(h_j − h_i) / tau`` with kappa's targets, so ``h`` is fitted to ``tau * kappa *
+    progress / 100`` (plus a constant) with the targets' sharpness unchanged: a larger potential in the
+    policy reward, where a larger kappa would also saturate eq. 7 (docs/method.md, section 4)."""
     success_threshold: float = 90.0
     """A demo whose final progress is at least this counts as successful in eq. 8."""
     rank_margin: float = 0.0

@@ -240,6 +240,15 @@ impl Mlp {
             s.fill(value);
         }
     }
+
+    /// `self += alpha · other`, tensor by tensor (same layout).
+    pub fn add_scaled(&mut self, alpha: f32, other: &Mlp) {
+        for (mine, (_, _, theirs)) in self.slices_mut().into_iter().zip(other.tensors()) {
+            for (a, &b) in mine.iter_mut().zip(theirs) {
+                *a += alpha * b;
+            }
+        }
+    }
 }
 
 fn relu(x: f32) -> f32 {

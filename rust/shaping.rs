@@ -4,8 +4,8 @@
 //! `Δp̂_k = p̂_k − p̂_{k−1}`, segment returns `G_k = Σ_{t=b_{k−1}}^{b_k−1} g(ŝ_t)` and `h_k = h(ŝ_{b_k})`:
 //! - `loss_r    = mean_k BCE(σ(κΔp̂_k), G_k)` over every segment of the step's demos;
 //! - `loss_rr   = mean BCE(σ(κ(Δp̂_i − Δp̂_j)), G_i − G_j)` over segment pairs i < j of one demo;
-//! - `loss_phi  = mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo
-//!   (`phi_pairs` "demo") or of the whole step (`phi_pairs` "all");
+//! - `loss_phi  = mean BCE(σ(κ(p̂_j − p̂_i)), (h_j − h_i)/τ)` over boundary pairs i < j of one demo
+//!   (`phi_pairs` "demo") or of the whole step (`phi_pairs` "all"), `τ` = `potential_scale`;
 //! - `loss_rank = mean_{failed d} max(0, G(d) − min_{successful d'} G(d') + margin)`, 0 unless the step
 //!   holds both failed and successful demos (success: final progress ≥ threshold).
 //!
@@ -301,7 +301,7 @@ fn loss_rr(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_ret
     pair_loss(ordered, n, (&packed.gains, returns), (kappa, weight), d_returns)
 }
 
-/// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), h_j − h_i)` over boundary pairs i < j of one demo (or, with
+/// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), (h_j − h_i)/τ)` (`τ` = `potential_scale`) over boundary pairs i < j of one demo (or, with
 /// `PhiPairs::All`, of every demo of the step; or `1 − ρ(h_k, p̂_k)` over every boundary of the step); adds
 /// `w_phi ×` its gradient with respect to the boundary potentials to `d_h`.
 fn loss_phi(packed: &PackedDemos, h: &[f32], config: &TrainerConfig, d_h: &mut [f32]) -> f64 {
@@ -314,7 +314,9 @@ fn loss_phi(packed: &PackedDemos, h: &[f32], config: &TrainerConfig, d_h: &mut [
     };
     let n: usize = spans.iter().map(|s| s.len() * (s.len() - 1) / 2).sum();
     let ordered = spans.iter().flat_map(pairs).map(|(i, j)| (j, i));
-    pair_loss(ordered, n, (&packed.levels, h), (config.progress_scale, config.w_phi), d_h)
+    let tau = config.potential_scale;
+    let h_scaled: Vec<f32> = h.iter().map(|v| v / tau).collect();
+    pair_loss(ordered, n, (&packed.levels, &h_scaled), (config.progress_scale, config.w_phi / tau), d_h)
 }
 
 /// Eq. 8, `mean_{failed d} max(0, G(d) − min_{successful d'} G(d') + margin)`, 0 unless the step holds
@@ -402,6 +404,7 @@ mod tests {
         let mut config = test_config();
         (config.w_r, config.w_rr, config.w_phi, config.w_rank) = (w[0], w[1], w[2], w[3]);
         (config.progress_scale, config.success_threshold, config.rank_margin) = (10.0, 90.0, 0.5);
+        config.potential_scale = 2.5;
         config
     }
 
@@ -514,6 +517,24 @@ mod tests {
         let optimum = 10.0 * 0.4 / 4.0;
         assert!(loss_at(optimum) < loss_at(optimum + 0.1));
         assert!(loss_at(optimum) < loss_at(optimum - 0.1));
+    }
+
+    #[test]
+    fn potential_loss_is_flat_where_h_equals_the_potential_scale_times_scaled_progress() {
+        let net = RewardNet::new(2, &[3], 0.9, 0, None).expect("valid");
+        let demo = Demo::new(Array2::<f32>::zeros((5, 2)), vec![0, 2, 4], vec![10.0, 40.0, 90.0]).expect("valid");
+        let demos = [&demo];
+        let packed = PackedDemos::new(&net, &demos).expect("ok");
+        let config = params([0.0, 0.0, 1.0, 0.0]);
+        let gradient_at = |h: &[f32]| {
+            let mut d_h = vec![0.0; 3];
+            loss_phi(&packed, h, &config, &mut d_h);
+            d_h.iter().map(|d| d.abs()).fold(0.0, f32::max)
+        };
+        let fitted: Vec<f32> = [0.1, 0.4, 0.9].iter().map(|p| 2.5 * 10.0 * p).collect();
+        let unscaled: Vec<f32> = [0.1, 0.4, 0.9].iter().map(|p| 10.0 * p).collect();
+        assert!(gradient_at(&fitted) < 1e-6, "{}", gradient_at(&fitted));
+        assert!(gradient_at(&unscaled) > 1e-2);
     }
 
     #[test]

@@ -31,6 +31,9 @@ pub struct TrainerConfig {
     pub adam_betas: (f32, f32),
     pub adam_eps: f32,
     pub weight_decay: f32,
+    /// Files written before this field existed did not decay `h`: they load so.
+    #[serde(default)]
+    pub potential_decay: f32,
     /// Files written before this field existed trained `h` with the discriminator: they load so.
     #[serde(default = "yes")]
     pub disc_trains_potential: bool,
@@ -50,6 +53,9 @@ pub struct TrainerConfig {
     pub w_phi: f32,
     pub w_rank: f32,
     pub progress_scale: f32,
+    /// Files written before this field existed fitted `h` at scale 1: they load so.
+    #[serde(default = "one")]
+    pub potential_scale: f32,
     pub success_threshold: f32,
     pub rank_margin: f32,
     /// Trainer files written before this field existed compared pairs within a demo: they load so.
@@ -82,6 +88,10 @@ impl ShapeForm {
 
 fn yes() -> bool {
     true
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 /// What the segment returns of eq. 5, 6 and 8 sum (`TrainerConfig.shape_target`).
@@ -149,6 +159,7 @@ impl TrainerConfig {
             ("shape_lr", self.shape_lr),
             ("adam_eps", self.adam_eps),
             ("progress_scale", self.progress_scale),
+            ("potential_scale", self.potential_scale),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -161,6 +172,7 @@ impl TrainerConfig {
         }
         let non_negative = [
             ("weight_decay", self.weight_decay),
+            ("potential_decay", self.potential_decay),
             ("w_r", self.w_r),
             ("w_rr", self.w_rr),
             ("w_phi", self.w_phi),
@@ -362,7 +374,10 @@ impl Trainer {
                 &sampled
             }
         };
-        let (losses, grads) = self.shaping_gradients(indices)?;
+        let (losses, mut grads) = self.shaping_gradients(indices)?;
+        if self.config.potential_decay > 0.0 {
+            grads.potential.add_scaled(self.config.potential_decay, &self.net.params.potential);
+        }
         self.shape_opt.step(&mut self.net.params, &grads);
         Ok(losses)
     }
@@ -450,6 +465,7 @@ pub fn add_shaping_metrics(metrics: &mut Metrics, l: &ShapingLosses, weight: f64
 #[cfg(test)]
 pub mod tests {
     use super::*;
+    use crate::nn::Mlp;
     use crate::test_util::{random_batch, random_states};
     use serde_json::{json, Value};
 
@@ -464,6 +480,7 @@ pub mod tests {
             adam_betas: (0.9, 0.999),
             adam_eps: 1e-8,
             weight_decay: 0.0,
+            potential_decay: 0.0,
             disc_trains_potential: true,
             disc_sees_potential: true,
             n_disc: 2,
@@ -477,6 +494,7 @@ pub mod tests {
             w_phi: 1.0,
             w_rank: 1.0,
             progress_scale: 10.0,
+            potential_scale: 1.0,
             success_threshold: 90.0,
             rank_margin: 0.0,
             phi_pairs: PhiPairs::Demo,
@@ -589,6 +607,21 @@ pub mod tests {
         }
         let last = t.shaping_gradients(&all).expect("ok").0.total;
         assert!(last < 0.7 * first, "{first} -> {last}");
+    }
+
+    #[test]
+    fn potential_decay_shrinks_h_in_shaping_steps_and_leaves_g_alone() {
+        let norm = |m: &Mlp| m.tensors().iter().flat_map(|(_, _, d)| d.iter()).map(|x| x * x).sum::<f32>();
+        let mut plain = trainer_with_demos(3);
+        let mut decayed = trainer_with_demos(3);
+        decayed.config.potential_decay = 0.5;
+        for _ in 0..100 {
+            plain.shaping_step(Some(&[0, 1, 2, 3])).expect("ok");
+            decayed.shaping_step(Some(&[0, 1, 2, 3])).expect("ok");
+        }
+        assert_eq!(plain.net.params.reward, decayed.net.params.reward, "g's shaping gradient does not see h");
+        let (p, d) = (norm(&plain.net.params.potential), norm(&decayed.net.params.potential));
+        assert!(d < 0.8 * p, "|h|^2 {p} -> {d}");
     }
 
     #[test]

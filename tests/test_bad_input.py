@@ -475,6 +475,8 @@ def test_save_to_missing_folder(net, tmp_path):
         ({"adam_betas": (1.0, 0.999)}, "adam_betas"),
         ({"adam_eps": -1e-8}, "adam_eps"),
         ({"weight_decay": -0.1}, "weight_decay"),
+        ({"potential_decay": float("nan")}, "potential_decay"),
+        ({"potential_scale": 0.0}, "potential_scale"),
         ({"label_smoothing": 1.5}, "label_smoothing"),
         ({"grad_penalty": -1.0}, "grad_penalty"),
         ({"grad_penalty": float("inf")}, "grad_penalty"),

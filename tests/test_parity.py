@@ -116,6 +116,8 @@ def config(hidden: Sequence[int], **overrides) -> TrainerConfig:
         adam_betas=(0.85, 0.995),
         adam_eps=1e-7,
         weight_decay=0.02,
+        potential_decay=0.05,
+        potential_scale=1.7,
         label_smoothing=0.2,
         progress_scale=8.0,
         success_threshold=90.0,

@@ -198,9 +198,9 @@ def shaping_losses(net: TorchRewardNet, step: StepDemos, config: TrainerConfig) 
         i, j = torch.triu_indices(len(potentials), len(potentials), 1, device=potentials.device)
         levels = step.boundary_levels
         target = torch.sigmoid(config.progress_scale * (levels[j] - levels[i]))
-        phi = potential_pairs_loss(potentials, (i, j), target)
+        phi = potential_pairs_loss(potentials / config.potential_scale, (i, j), target)
     else:
-        phi = potential_pairs_loss(potentials, step.boundary_pairs, step.phi_target)
+        phi = potential_pairs_loss(potentials / config.potential_scale, step.boundary_pairs, step.phi_target)
     rank = rank_loss(demo_returns, step.successful, step.failed, config.rank_margin)
     total = config.w_r * r + config.w_rr * rr + config.w_phi * phi + config.w_rank * rank
     return ShapingLosses(r, rr, phi, rank, total, demo_returns.detach())

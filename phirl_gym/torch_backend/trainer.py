@@ -128,19 +128,29 @@ class TorchTrainer:
         self._config = config
         self.device = device
         self.net = TorchRewardNet(core.obs_dim, config.hidden, config.gamma, dtype, device)
-        params = list(self.net.parameters())
+        reward, potential = list(self.net.reward.parameters()), list(self.net.potential.parameters())
         self._adam = {
-            "disc_adam": self._new_adam(params, config.disc_lr),
-            "shape_adam": self._new_adam(params, config.shape_lr),
+            "disc_adam": self._new_adam(reward, potential, config.disc_lr, 0.0),
+            "shape_adam": self._new_adam(reward, potential, config.shape_lr, config.potential_decay),
         }
         self._load_core_state()
         self._n_rounds = core.n_rounds
         self._demos = DemoBank(core.obs_dim, config.progress_scale, config.success_threshold, device, dtype)
 
-    def _new_adam(self, params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+    def _new_adam(
+        self,
+        reward: list[torch.nn.Parameter],
+        potential: list[torch.nn.Parameter],
+        lr: float,
+        potential_decay: float,
+    ) -> torch.optim.Adam:
         c = self._config
+        groups = [
+            {"params": reward},
+            {"params": potential, "weight_decay": c.weight_decay + potential_decay},
+        ]
         return torch.optim.Adam(
-            params, lr=lr, betas=c.adam_betas, eps=c.adam_eps, weight_decay=c.weight_decay
+            groups, lr=lr, betas=c.adam_betas, eps=c.adam_eps, weight_decay=c.weight_decay
         )
 
     # ------------------------------------------------------------------------------------- properties
