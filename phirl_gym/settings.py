@@ -25,7 +25,8 @@ from phirl_gym.wrappers import REWARD_KINDS
 #: 3e-4, every 50 env steps; README.md has the measurements behind them. Both envs cap the
 #: discriminator's confidence (label smoothing 0.2), penalise its slope (gradient penalty 1) and leave
 #: PHIRL's potential ``h`` to progress, out of the discriminator's logit (docs/experiments.md, sections
-#: 9-16; Lift's are not yet measured).
+#: 9-16; Lift's are not yet measured). PointLift fits ``h`` across demos at κ 20 and three times that
+#: scale, decayed (section 26).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -38,6 +39,10 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "grad_penalty": 1.0,
         "disc_trains_potential": False,
         "disc_sees_potential": False,
+        "progress_scale": 20.0,
+        "potential_scale": 3.0,
+        "potential_decay": 0.003,
+        "phi_pairs": "all",
     },
     "lift": {
         "hidden": (256, 256),
