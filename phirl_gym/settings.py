@@ -328,6 +328,21 @@ class RunConfig:
         check_types(TrainerConfig, data.get("trainer", {}), prefix="trainer.")
         return cls(**data)
 
+    @classmethod
+    def from_stored(cls, data: dict[str, Any]) -> RunConfig:
+        """Build from a run's stored ``config.json``.
+
+        It was resolved when written, so a trainer field it lacks was added later: the field takes the
+        value that applied before it existed (TrainerConfig's own default), not the env's current default,
+        and a resume then sees that the run was trained otherwise.
+        """
+        trainer = data.get("trainer") or {}
+        if trainer:
+            missing = [f for f in dataclasses.fields(TrainerConfig) if f.name not in trainer]
+            legacy = {f.name: f.default for f in missing if f.default is not dataclasses.MISSING}
+            data = {**data, "trainer": {**_plain(legacy), **trainer}}
+        return cls.from_dict(data)
+
 
 def _plain(value: Any) -> Any:
     """``value`` as JSON would give it back (tuples become lists), so stored and fresh configs compare."""

@@ -124,7 +124,7 @@ def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> tuple[RunCo
         return config, False
     if not config_path.exists():
         raise ConfigError(f"{run_dir}: nothing to resume (no {CONFIG_FILE})")
-    stored = resolve(RunConfig.from_dict(read_run_config(run_dir)))
+    stored = resolve(RunConfig.from_stored(read_run_config(run_dir)))
     diff = [
         f"{f.name}: stored {getattr(stored, f.name)!r}, given {getattr(config, f.name)!r}"
         for f in dataclasses.fields(RunConfig)

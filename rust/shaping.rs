@@ -301,9 +301,9 @@ fn loss_rr(packed: &PackedDemos, returns: &[f32], kappa: f32, weight: f32, d_ret
     pair_loss(ordered, n, (&packed.gains, returns), (kappa, weight), d_returns)
 }
 
-/// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), (h_j − h_i)/τ)` (`τ` = `potential_scale`) over boundary pairs i < j of one demo (or, with
-/// `PhiPairs::All`, of every demo of the step; or `1 − ρ(h_k, p̂_k)` over every boundary of the step); adds
-/// `w_phi ×` its gradient with respect to the boundary potentials to `d_h`.
+/// Eq. 7, `mean BCE(σ(κ(p̂_j − p̂_i)), (h_j − h_i)/τ)` (`τ` = `potential_scale`) over boundary pairs
+/// i < j of one demo (or, with `PhiPairs::All`, of every demo of the step; or `1 − ρ(h_k, p̂_k)` over every
+/// boundary of the step); adds `w_phi ×` its gradient with respect to the boundary potentials to `d_h`.
 fn loss_phi(packed: &PackedDemos, h: &[f32], config: &TrainerConfig, d_h: &mut [f32]) -> f64 {
     if config.shape_form == ShapeForm::Corr {
         return corr_loss(&packed.levels, h, config.w_phi, d_h);

@@ -82,6 +82,18 @@ def test_online_demos_resolve_to_json_plain_pairs():
         RunConfig.from_dict({"env": "pointlift", "dataset": "d.hdf5", "online_demos": ["r.hdf5", "r.json"]})
 
 
+def test_a_run_stored_before_a_trainer_field_existed_resumes_only_with_the_value_it_had(tmp_path):
+    from phirl_gym.train import train
+
+    stored = json.loads(config().resolved().to_json())
+    for name in ("potential_scale", "potential_decay"):  # a config.json written before these existed
+        del stored["trainer"][name]
+    assert RunConfig.from_stored(stored).resolved().trainer["potential_scale"] == 1.0
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(ConfigError, match="refusing to resume.*potential_scale"):
+        train(config(), tmp_path, resume=True, progress=False)
+
+
 def test_unknown_fields_are_named():
     with pytest.raises(ConfigError, match="select_evry"):
         RunConfig.from_dict({"env": "pointlift", "dataset": "d.hdf5", "select_evry": 5})
