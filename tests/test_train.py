@@ -90,7 +90,7 @@ def test_a_run_stored_before_a_trainer_field_existed_resumes_only_with_the_value
         del stored["trainer"][name]
     assert RunConfig.from_stored(stored).resolved().trainer["potential_scale"] == 1.0
     (tmp_path / "config.json").write_text(json.dumps(stored))
-    with pytest.raises(ConfigError, match="refusing to resume.*potential_scale"):
+    with pytest.raises(ConfigError, match=r"refusing to resume.*potential_scale"):
         train(config(), tmp_path, resume=True, progress=False)
 
 
