@@ -113,7 +113,7 @@ def read_stored_config(run_dir: Path) -> RunConfig:
     for name in ("env", "algo"):
         run_choice(data, run_dir, name, CHOICES[name])
     try:
-        return RunConfig.from_dict(data)
+        return RunConfig.from_stored(data)
     except ConfigError as err:
         raise ConfigError(f"{run_dir / CONFIG_FILE}: {err}") from None
 
