@@ -24,8 +24,6 @@ FORMAT_VERSION: int
 """Version of the safetensors model format this build writes and reads."""
 REWARD_KINDS: list[str]
 """The rewards a policy can be trained on (``RunConfig.reward``): ``f``, ``g``, ``f_neg``, ``f_neg_level``."""
-LEVEL_WEIGHT: float
-"""Weight of the potential's level in ``f_neg_level``."""
 
 class RewardNet:
     """AIRL state-only shaped reward net: reward MLP ``g``, potential MLP ``h``, frozen input normaliser.
@@ -42,8 +40,13 @@ class RewardNet:
         gamma: float = 0.99,
         seed: int = 0,
         obs_keys: Sequence[str] | None = None,
+        level_weight: float = 0.1,
     ) -> None:
-        """A freshly initialised net (torch-default uniform init, deterministic in ``seed``)."""
+        """A freshly initialised net (torch-default uniform init, deterministic in ``seed``).
+
+        Raises:
+            ConfigError: An argument is out of range (``level_weight`` must be a finite number >= 0).
+        """
     @property
     def obs_dim(self) -> int:
         """Width of one observation."""
@@ -53,6 +56,9 @@ class RewardNet:
     @property
     def gamma(self) -> float:
         """Discount used in ``f``."""
+    @property
+    def level_weight(self) -> float:
+        """Weight ``w`` of the potential's level in ``f_neg_level`` (``TrainerConfig.level_weight``)."""
     @property
     def obs_keys(self) -> list[str] | None:
         """Names of the observation keys the net was trained on, in order (None if unknown)."""
@@ -84,8 +90,8 @@ class RewardNet:
         """The reward a policy is trained on, of ``kind`` (one of :data:`REWARD_KINDS`), per transition.
 
         ``f``: :meth:`shaped`; ``g``: :meth:`reward`; ``f_neg``: ``log σ(g) + γ(1 − terminated)h(ŝ') − h(ŝ)``;
-        ``f_neg_level``: ``log σ(g) + γ(1 − terminated)ĥ' − ĥ + LEVEL_WEIGHT·ĥ'`` with ``ĥ`` the
-        :meth:`clipped_potential`. Inputs as in :meth:`shaped`.
+        ``f_neg_level``: ``log σ(g) + γ(1 − terminated)ĥ' − ĥ + w·ĥ'`` with ``ĥ`` the
+        :meth:`clipped_potential` and ``w`` :attr:`level_weight`. Inputs as in :meth:`shaped`.
 
         Raises:
             ConfigError: ``kind`` is unknown.

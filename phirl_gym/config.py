@@ -50,6 +50,11 @@ class TrainerConfig:
     """Hidden layer widths of both the reward MLP g(s) and the potential MLP h(s)."""
     gamma: float = 0.99
     """Discount in f(s, a, s') = g(s) + gamma * (1 - terminated) * h(s') - h(s)."""
+    level_weight: float = 0.1
+    """``w`` of the policy reward ``f_neg_level = log σ(g) + γĥ' − ĥ + w·ĥ'`` (``RunConfig.reward``): how
+    much the potential's level, the progress reached, pays per step; stored with the net. The potential is
+    fitted to ``potential_scale · progress_scale · progress / 100``, so its level grows with both scales
+    (docs/method.md, section 2)."""
     seed: int = 0
     """Seed of the weight initialisation and of the trainer's minibatch / demo sampling."""
     normalize_obs: bool = True

@@ -76,7 +76,7 @@ def learned_reward(
     ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
     (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``), or that with ``h`` taken at states clipped to the
     demonstrations' range, plus the potential's level (``"f_neg_level"``: ``log σ(g) + γ ĥ(s') − ĥ(s) +
-    LEVEL_WEIGHT · ĥ(s')``, ``ĥ = clipped_potential``, ``LEVEL_WEIGHT`` from ``phirl_gym._core``).
+    w · ĥ(s')``, ``ĥ = clipped_potential``, ``w`` the net's ``level_weight``).
 
     Raises:
         ConfigError: ``kind`` is not one of :data:`REWARD_KINDS`.

@@ -2,10 +2,11 @@
 //!
 //! Tensor names follow a torch `nn.Sequential` state dict (`reward.0.weight`, ..., `potential.0.weight`,
 //! ..., `obs_mean`, `obs_var`, and `demo_low`, `demo_high` once the net has a demonstrations' range);
-//! metadata holds `format`, `format_version`, `gamma`, `hidden`, `obs_dim` and
-//! `obs_keys`. Trainer files add `obs_count`, the Adam moments (`disc_adam.m.<name>`, `disc_adam.v.<name>`,
-//! `shape_adam.m.<name>`, `shape_adam.v.<name>`) and metadata for the config (`trainer_config`: the core
-//! fields of `TrainerConfig` as a JSON object, see `TrainerConfig::to_json`), Adam steps, RNG and rounds.
+//! metadata holds `format`, `format_version`, `gamma`, `hidden`, `level_weight` (absent from files
+//! written before it: [`LEGACY_LEVEL_WEIGHT`]), `obs_dim` and `obs_keys`. Trainer files add `obs_count`,
+//! the Adam moments (`disc_adam.m.<name>`, `disc_adam.v.<name>`, `shape_adam.m.<name>`,
+//! `shape_adam.v.<name>`) and metadata for the config (`trainer_config`: the core fields of `TrainerConfig`
+//! as a JSON object, see `TrainerConfig::to_json`), Adam steps, RNG and rounds.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -19,7 +20,7 @@ use safetensors::SafeTensorError;
 use crate::error::{CoreError, Result};
 use crate::file_err;
 use crate::nn::RunningNorm;
-use crate::reward::{NetParams, RewardNet, StateRange};
+use crate::reward::{NetParams, RewardNet, StateRange, LEGACY_LEVEL_WEIGHT};
 use crate::trainer::{Optimizer, Trainer, TrainerConfig};
 
 pub const FORMAT_VERSION: u32 = 1;
@@ -74,6 +75,7 @@ fn net_metadata(net: &RewardNet, format: &str) -> HashMap<String, String> {
         ("format_version".into(), FORMAT_VERSION.to_string()),
         ("gamma".into(), net.gamma.to_string()),
         ("hidden".into(), serde_json::to_string(&net.hidden).unwrap_or_default()),
+        ("level_weight".into(), net.level_weight.to_string()),
         ("obs_dim".into(), net.obs_dim.to_string()),
         ("obs_keys".into(), obs_keys),
     ])
@@ -194,6 +196,10 @@ impl<'a> Parsed<'a> {
         self.meta.get(key).map(String::as_str).ok_or_else(|| file_err!("{}: metadata lacks '{key}'", self.source))
     }
 
+    fn has_meta(&self, key: &str) -> bool {
+        self.meta.contains_key(key)
+    }
+
     fn parse<T: std::str::FromStr>(&self, key: &str) -> Result<T> {
         let text = self.meta(key)?;
         text.parse().map_err(|_| file_err!("{}: metadata '{key}' has an invalid value '{text}'", self.source))
@@ -252,8 +258,11 @@ fn net_from_parsed(file: &Parsed, formats: &[&str]) -> Result<RewardNet> {
     let gamma: f32 = file.parse("gamma")?;
     let hidden: Vec<usize> = file.json("hidden")?;
     let obs_keys: Option<Vec<String>> = file.json("obs_keys")?;
+    let level_weight: f32 =
+        if file.has_meta("level_weight") { file.parse("level_weight")? } else { LEGACY_LEVEL_WEIGHT };
     let mut net = RewardNet::new(obs_dim, &hidden, gamma, 0, obs_keys)
-        .map_err(|e| file_err!("{}: invalid architecture in metadata: {e}", file.source))?;
+        .and_then(|net| net.with_level_weight(level_weight))
+        .map_err(|e| file_err!("{}: invalid metadata: {e}", file.source))?;
     file.fill_params("", &mut net.params)?;
     let mean = file.floats("obs_mean", &[obs_dim])?;
     let var = file.floats("obs_var", &[obs_dim])?;
@@ -292,8 +301,8 @@ pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<(Trainer, Option
     let file = Parsed::new(bytes, source)?;
     let net = net_from_parsed(&file, &[TRAINER_FORMAT])?;
     let config = TrainerConfig::from_json(file.meta("trainer_config")?).map_err(|e| file_err!("{source}: {e}"))?;
-    if config.hidden != net.hidden || (config.gamma - net.gamma).abs() > 0.0 {
-        return Err(file_err!("{source}: trainer_config disagrees with the net's hidden/gamma metadata"));
+    if config.hidden != net.hidden || config.gamma != net.gamma || config.level_weight != net.level_weight {
+        return Err(file_err!("{source}: trainer_config disagrees with the net's hidden/gamma/level_weight metadata"));
     }
     let mut trainer =
         Trainer::new(net.obs_dim, config, net.obs_keys.clone()).map_err(|e| file_err!("{source}: {e}"))?;
@@ -341,7 +350,9 @@ mod tests {
 
     #[test]
     fn reward_net_round_trips() {
-        let mut net = RewardNet::new(5, &[8, 4], 0.95, 3, Some(vec!["a".into(), "b".into()])).expect("valid");
+        let mut net = RewardNet::new(5, &[8, 4], 0.95, 3, Some(vec!["a".into(), "b".into()]))
+            .and_then(|net| net.with_level_weight(0.03))
+            .expect("valid");
         net.norm.mean.fill(0.5);
         let bytes = net_to_bytes(&net).expect("ok");
         let back = net_from_bytes(&bytes, "mem").expect("ok");
@@ -349,11 +360,25 @@ mod tests {
         assert_eq!(back.norm.mean, net.norm.mean);
         assert_eq!(back.obs_keys, net.obs_keys);
         assert_eq!(back.hidden, net.hidden);
+        assert_eq!(back.level_weight, 0.03);
         assert_eq!(back.demo_range, None);
         net.set_demo_range(&ndarray::array![[0.0f32, 1.0, 2.0, 3.0, 4.0], [1.0, 0.0, 2.0, 5.0, -4.0]].view())
             .expect("ok");
         let back = net_from_bytes(&net_to_bytes(&net).expect("ok"), "mem").expect("ok");
         assert_eq!(back.demo_range, net.demo_range);
+    }
+
+    #[test]
+    fn a_net_written_before_the_level_weight_existed_loads_with_the_legacy_weight() {
+        let net = RewardNet::new(2, &[4], 0.9, 0, None).and_then(|net| net.with_level_weight(0.5)).expect("valid");
+        let mut metadata = net_metadata(&net, NET_FORMAT);
+        metadata.remove("level_weight");
+        let old = serialize(&net_tensors(&net), metadata).expect("ok");
+        assert_eq!(net_from_bytes(&old, "old.st").expect("ok").level_weight, LEGACY_LEVEL_WEIGHT);
+        let mut metadata = net_metadata(&net, NET_FORMAT);
+        metadata.insert("level_weight".into(), "-1".into());
+        let text = format!("{:?}", net_from_bytes(&serialize(&net_tensors(&net), metadata).expect("ok"), "neg.st"));
+        assert!(text.contains("neg.st") && text.contains("level_weight"), "{text}");
     }
 
     #[test]

@@ -12,7 +12,7 @@ use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
 use crate::airl::Batch;
 use crate::error::CoreError;
 use crate::io;
-use crate::reward::{NetParams, PolicyReward, RewardNet as CoreRewardNet, LEVEL_WEIGHT};
+use crate::reward::{NetParams, PolicyReward, RewardNet as CoreRewardNet, LEGACY_LEVEL_WEIGHT};
 use crate::shaping::Demo;
 use crate::trainer::{add_disc_metrics, add_shaping_metrics, Metrics, Trainer as CoreTrainer, TrainerConfig};
 
@@ -168,12 +168,22 @@ pub struct RewardNet {
 #[pymethods]
 impl RewardNet {
     #[new]
-    #[pyo3(signature = (obs_dim, hidden = vec![256, 256], gamma = 0.99, seed = 0, obs_keys = None))]
-    fn new(obs_dim: i64, hidden: Vec<i64>, gamma: f32, seed: i64, obs_keys: Option<Vec<String>>) -> PyResult<Self> {
+    #[pyo3(signature = (obs_dim, hidden = vec![256, 256], gamma = 0.99, seed = 0, obs_keys = None, level_weight = LEGACY_LEVEL_WEIGHT))]
+    fn new(
+        obs_dim: i64,
+        hidden: Vec<i64>,
+        gamma: f32,
+        seed: i64,
+        obs_keys: Option<Vec<String>>,
+        level_weight: f32,
+    ) -> PyResult<Self> {
         let obs_dim = non_negative(obs_dim, "obs_dim")?;
         let hidden = hidden.into_iter().map(|h| non_negative(h, "hidden")).collect::<PyResult<Vec<_>>>()?;
         let seed = non_negative(seed, "seed")? as u64;
-        Ok(RewardNet { inner: CoreRewardNet::new(obs_dim, &hidden, gamma, seed, obs_keys).py()? })
+        let net = CoreRewardNet::new(obs_dim, &hidden, gamma, seed, obs_keys)
+            .and_then(|net| net.with_level_weight(level_weight))
+            .py()?;
+        Ok(RewardNet { inner: net })
     }
 
     #[getter]
@@ -189,6 +199,11 @@ impl RewardNet {
     #[getter]
     fn gamma(&self) -> f32 {
         self.inner.gamma
+    }
+
+    #[getter]
+    fn level_weight(&self) -> f32 {
+        self.inner.level_weight
     }
 
     #[getter]
@@ -707,7 +722,6 @@ fn fill_params_from_dict(state: &Bound<'_, PyDict>, prefix: &str, into: &mut Net
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FORMAT_VERSION", io::FORMAT_VERSION)?;
     m.add("REWARD_KINDS", PolicyReward::ALL.map(|(name, _)| name))?;
-    m.add("LEVEL_WEIGHT", LEVEL_WEIGHT)?;
     m.add_class::<RewardNet>()?;
     m.add_class::<Transitions>()?;
     m.add_class::<AnnotatedDemo>()?;

@@ -8,12 +8,13 @@ use crate::error::Result;
 use crate::nn::{Mlp, RunningNorm};
 use crate::{config_err, shape_err, value_err};
 
-/// Weight of the potential's level in [`PolicyReward::FNegLevel`].
-pub const LEVEL_WEIGHT: f32 = 0.1;
+/// Weight of the potential's level in [`PolicyReward::FNegLevel`] of nets and trainer files written before
+/// it was a setting (`TrainerConfig.level_weight`), and of a net built without one.
+pub const LEGACY_LEVEL_WEIGHT: f32 = 0.1;
 
 /// The reward a policy is trained on (`RunConfig.reward`): `f = g + γh' − h`; `g`; `f_neg = log σ(g) +
-/// γh' − h` (never above the potential part); `f_neg_level = log σ(g) + γĥ' − ĥ + LEVEL_WEIGHT·ĥ'`, with
-/// `ĥ` the potential at the state clipped to the demonstrations' range.
+/// γh' − h` (never above the potential part); `f_neg_level = log σ(g) + γĥ' − ĥ + w·ĥ'`, with `ĥ` the
+/// potential at the state clipped to the demonstrations' range and `w` = [`RewardNet::level_weight`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PolicyReward {
     F,
@@ -93,6 +94,8 @@ pub struct RewardNet {
     pub obs_dim: usize,
     pub hidden: Vec<usize>,
     pub gamma: f32,
+    /// Weight of the potential's level in `f_neg_level` (set with [`Self::with_level_weight`]).
+    pub level_weight: f32,
     pub obs_keys: Option<Vec<String>>,
     pub params: NetParams,
     pub norm: RunningNorm,
@@ -110,11 +113,19 @@ impl RewardNet {
             obs_dim,
             hidden: hidden.to_vec(),
             gamma,
+            level_weight: LEGACY_LEVEL_WEIGHT,
             obs_keys,
             params: NetParams { reward, potential },
             norm: RunningNorm::new(obs_dim),
             demo_range: None,
         })
+    }
+
+    /// This net with `f_neg_level`'s level weight `weight` (a finite number >= 0).
+    pub fn with_level_weight(mut self, weight: f32) -> Result<Self> {
+        check_level_weight(weight)?;
+        self.level_weight = weight;
+        Ok(self)
     }
 
     /// Sets [`Self::demo_range`] to the per-dimension minimum and maximum of the rows of `states`.
@@ -192,7 +203,7 @@ impl RewardNet {
             PolicyReward::F | PolicyReward::FNeg => (x, self.normalize(next_obs)),
         };
         let (h, h_next) = (self.params.potential.forward(&x.view()), self.params.potential.forward(&x_next.view()));
-        let (gamma, level) = (self.gamma, if kind == PolicyReward::FNegLevel { LEVEL_WEIGHT } else { 0.0 });
+        let (gamma, level) = (self.gamma, if kind == PolicyReward::FNegLevel { self.level_weight } else { 0.0 });
         let step = |g: f32| if kind == PolicyReward::F { g } else { log_sigmoid(g) };
         Ok(ndarray::Zip::from(&g)
             .and(&h)
@@ -231,6 +242,7 @@ impl RewardNet {
         out.norm.var.zip_mut_with(&target.norm.var, toward);
         out.norm.count = target.norm.count;
         out.demo_range = target.demo_range.clone();
+        out.level_weight = target.level_weight;
         Ok(out)
     }
 
@@ -246,6 +258,14 @@ impl RewardNet {
         }
         check_finite(field, obs.iter())
     }
+}
+
+/// `f_neg_level`'s level weight must be a finite number >= 0.
+pub fn check_level_weight(weight: f32) -> Result<()> {
+    if !(weight.is_finite() && weight >= 0.0) {
+        return Err(config_err!("level_weight must be a finite number >= 0, got {weight}"));
+    }
+    Ok(())
 }
 
 fn validate_architecture(obs_dim: usize, hidden: &[usize], gamma: f32, obs_keys: Option<&[String]>) -> Result<()> {
@@ -293,7 +313,7 @@ mod tests {
 
     #[test]
     fn each_policy_reward_is_its_formula_of_the_heads() {
-        let mut net = RewardNet::new(2, &[4], 0.9, 3, None).expect("valid");
+        let mut net = RewardNet::new(2, &[4], 0.9, 3, None).and_then(|n| n.with_level_weight(0.37)).expect("valid");
         net.set_demo_range(&array![[-0.5f32, -0.5], [0.5, 0.5]].view()).expect("ok");
         let obs = array![[0.1f32, 0.2], [0.3, -0.4], [2.0, 0.0]];
         let next = array![[1.0f32, 2.0], [-1.0, 0.5], [0.0, -3.0]];
@@ -318,8 +338,16 @@ mod tests {
             assert!((f[i] - (g[i] + 0.9 * live * hn[i] - h[i])).abs() < 1e-5);
             assert_eq!(g_only[i], g[i]);
             assert!((f_neg[i] - (log_sig + 0.9 * live * hn[i] - h[i])).abs() < 1e-5);
-            let expected = log_sig + 0.9 * live * hcn[i] - hc[i] + LEVEL_WEIGHT * hcn[i];
+            let expected = log_sig + 0.9 * live * hcn[i] - hc[i] + 0.37 * hcn[i];
             assert!((level[i] - expected).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn a_level_weight_that_is_negative_or_not_finite_is_refused_by_name() {
+        for bad in [-0.1f32, f32::NAN, f32::INFINITY] {
+            let err = RewardNet::new(2, &[4], 0.9, 3, None).and_then(|n| n.with_level_weight(bad));
+            assert!(format!("{:?}", err.expect_err("refused")).contains("level_weight"));
         }
     }
 

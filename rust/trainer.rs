@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::airl::{discriminator_loss, Batch, DiscMetrics, DiscSettings, Potential};
 use crate::error::Result;
 use crate::nn::Adam;
-use crate::reward::{NetParams, RewardNet};
+use crate::reward::{check_level_weight, NetParams, RewardNet, LEGACY_LEVEL_WEIGHT};
 use crate::shaping::{shaping_loss, Demo, ShapingLosses};
 use crate::{config_err, value_err};
 
@@ -24,6 +24,9 @@ use crate::{config_err, value_err};
 pub struct TrainerConfig {
     pub hidden: Vec<usize>,
     pub gamma: f32,
+    /// Files written before this field existed paid the level at [`LEGACY_LEVEL_WEIGHT`]: they load so.
+    #[serde(default = "legacy_level_weight")]
+    pub level_weight: f32,
     pub seed: u64,
     pub normalize_obs: bool,
     pub disc_lr: f32,
@@ -92,6 +95,10 @@ fn yes() -> bool {
 
 fn one() -> f32 {
     1.0
+}
+
+fn legacy_level_weight() -> f32 {
+    LEGACY_LEVEL_WEIGHT
 }
 
 /// What the segment returns of eq. 5, 6 and 8 sum (`TrainerConfig.shape_target`).
@@ -199,7 +206,7 @@ impl TrainerConfig {
         if self.disc_trains_potential && !self.disc_sees_potential {
             return Err(config_err!("disc_trains_potential needs disc_sees_potential (h is not in the logit)"));
         }
-        Ok(())
+        check_level_weight(self.level_weight)
     }
 
     /// The settings of the discriminator loss: smoothing, how the potential takes part, the penalty.
@@ -262,7 +269,8 @@ pub struct Trainer {
 impl Trainer {
     pub fn new(obs_dim: usize, config: TrainerConfig, obs_keys: Option<Vec<String>>) -> Result<Self> {
         config.validate()?;
-        let net = RewardNet::new(obs_dim, &config.hidden, config.gamma, config.seed, obs_keys)?;
+        let net = RewardNet::new(obs_dim, &config.hidden, config.gamma, config.seed, obs_keys)?
+            .with_level_weight(config.level_weight)?;
         let disc_opt = Optimizer::new(config.disc_lr, &config, &net.params);
         let shape_opt = Optimizer::new(config.shape_lr, &config, &net.params);
         // A stream distinct from the weight initialisation's.
@@ -473,6 +481,7 @@ pub mod tests {
         TrainerConfig {
             hidden: vec![16, 16],
             gamma: 0.99,
+            level_weight: 0.1,
             seed: 7,
             normalize_obs: true,
             disc_lr: 1e-3,

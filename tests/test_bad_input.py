@@ -477,6 +477,8 @@ def test_save_to_missing_folder(net, tmp_path):
         ({"weight_decay": -0.1}, "weight_decay"),
         ({"potential_decay": float("nan")}, "potential_decay"),
         ({"potential_scale": 0.0}, "potential_scale"),
+        ({"level_weight": -0.1}, "level_weight"),
+        ({"level_weight": float("nan")}, "level_weight"),
         ({"label_smoothing": 1.5}, "label_smoothing"),
         ({"grad_penalty": -1.0}, "grad_penalty"),
         ({"grad_penalty": float("inf")}, "grad_penalty"),
@@ -498,6 +500,7 @@ def test_bad_trainer_config(overrides, word):
         ({"obs_dim": -3}, "obs_dim"),  # not an OverflowError from the int conversion
         ({"obs_dim": DIM, "hidden": (8, -4)}, "hidden"),
         ({"obs_dim": DIM, "hidden": ()}, "hidden"),
+        ({"obs_dim": DIM, "level_weight": -1.0}, "level_weight"),
         ({"obs_dim": DIM, "hidden": (4, 0)}, "hidden"),
         ({"obs_dim": DIM, "gamma": -0.1}, "gamma"),
     ],

@@ -110,6 +110,7 @@ def config(hidden: Sequence[int], **overrides) -> TrainerConfig:
     base = dict(
         hidden=tuple(hidden),
         gamma=0.97,
+        level_weight=0.37,
         seed=11,
         disc_lr=1e-3,
         shape_lr=4e-4,
@@ -338,7 +339,7 @@ def test_policy_rewards_match_in_every_backend_snapshot_and_file(kind, tmp_path)
         "f": g + potential_part,
         "g": g,
         "f_neg": -np.log1p(np.exp(-g)) + potential_part,
-        "f_neg_level": -np.log1p(np.exp(-g)) + potential_part + phirl_gym._core.LEVEL_WEIGHT * h_next,
+        "f_neg_level": -np.log1p(np.exp(-g)) + potential_part + twin.config.level_weight * h_next,
     }[kind]
     twin.save(tmp_path / "torch.safetensors")
     sources = {

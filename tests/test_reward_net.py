@@ -291,3 +291,20 @@ def test_gradients_do_not_change_the_trainer():
     trainer.shaping_gradients([0, 1, 2])
     state_equal(trainer.state_dict(), before)
     assert trainer.n_rounds == 2
+
+
+def test_the_level_weight_setting_reaches_the_net_its_snapshot_and_both_files(tmp_path):
+    trainer = Trainer(DIM, TrainerConfig(hidden=(8,), level_weight=0.25))
+    trainer.save(tmp_path / "trainer.safetensors")
+    trainer.reward_net().save(tmp_path / "reward.safetensors")
+    for net in (
+        trainer.reward_net(),
+        Trainer.load(tmp_path / "trainer.safetensors").reward_net(),
+        RewardNet.load(tmp_path / "reward.safetensors"),
+    ):
+        assert net.level_weight == 0.25
+    x, x_next, live = rand((6, DIM), 1), rand((6, DIM), 2), np.zeros(6, np.float32)
+    with_level, without = (trainer.policy_reward(kind, x, x_next, live) for kind in ("f_neg_level", "f_neg"))
+    np.testing.assert_allclose(
+        with_level - without, 0.25 * trainer.reward_net().potential(x_next), rtol=1e-5, atol=1e-6
+    )

@@ -28,7 +28,7 @@ def expected_reward(net, kind, obs, next_obs, terminated):
     log_sigmoid = -np.log1p(np.exp(-g.astype(np.float64)))
     f_neg = f - g + log_sigmoid
     h, h_next = clipped_h(net, obs), clipped_h(net, next_obs)
-    f_neg_level = log_sigmoid + net.gamma * (1 - terminated) * h_next - h + 0.1 * h_next
+    f_neg_level = log_sigmoid + net.gamma * (1 - terminated) * h_next - h + net.level_weight * h_next
     return {"f": f, "g": g, "f_neg": f_neg, "f_neg_level": f_neg_level}[kind]
 
 
@@ -40,7 +40,7 @@ def narrow_range(net, env):
 
 @pytest.mark.parametrize("kind", ["f", "g", "f_neg", "f_neg_level"])
 def test_gym_wrapper_emits_the_learned_reward_and_keeps_the_env_reward(kind):
-    env, net = pointlift_net(seed=3)
+    env, net = pointlift_net(seed=3, level_weight=0.37)
     net = narrow_range(net, env)
     wrapped = PHIRLReward(env, net, reward=kind)
     obs, _ = wrapped.reset(seed=0)

@@ -14,8 +14,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from phirl_gym._core import LEVEL_WEIGHT
-
 NORMALIZER_EPS = 1e-8
 """Added to the running variance before the square root (``ŝ = (s - mean) / sqrt(var + 1e-8)``)."""
 
@@ -42,6 +40,7 @@ class TorchRewardNet(nn.Module):
         obs_dim: Width of one observation.
         hidden: Hidden layer widths of both MLPs.
         gamma: Discount used in ``f``.
+        level_weight: Weight of the potential's level in ``f_neg_level``.
         dtype: Dtype of the parameters and of the computations (float32 is the product; float64 gives an
             exact-arithmetic reference when judging float32 rounding).
         device: Torch device of every tensor.
@@ -56,6 +55,7 @@ class TorchRewardNet(nn.Module):
         obs_dim: int,
         hidden: Sequence[int],
         gamma: float,
+        level_weight: float,
         dtype: torch.dtype = torch.float32,
         device: torch.device | str = "cpu",
     ) -> None:
@@ -63,6 +63,7 @@ class TorchRewardNet(nn.Module):
         device = torch.device(device)
         self.obs_dim = int(obs_dim)
         self.gamma = float(gamma)
+        self.level_weight = float(level_weight)
         self.dtype = dtype
         self.reward = _mlp(self.obs_dim, hidden, dtype, device)
         self.potential = _mlp(self.obs_dim, hidden, dtype, device)
@@ -144,7 +145,7 @@ class TorchRewardNet(nn.Module):
             obs, next_obs = torch.clamp(obs, *demo_range), torch.clamp(next_obs, *demo_range)
         h, h_next = self.h(self.normalize(obs)), self.h(self.normalize(next_obs))
         live = 1.0 - terminated.to(self.dtype)
-        weight = LEVEL_WEIGHT if level else 0.0
+        weight = self.level_weight if level else 0.0
         return torch.nn.functional.logsigmoid(g) + self.gamma * live * h_next - h + weight * h_next
 
     @torch.no_grad()

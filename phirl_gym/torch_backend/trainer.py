@@ -127,7 +127,9 @@ class TorchTrainer:
         self.core = core
         self._config = config
         self.device = device
-        self.net = TorchRewardNet(core.obs_dim, config.hidden, config.gamma, dtype, device)
+        self.net = TorchRewardNet(
+            core.obs_dim, config.hidden, config.gamma, config.level_weight, dtype, device
+        )
         reward, potential = list(self.net.reward.parameters()), list(self.net.potential.parameters())
         self._adam = {
             "disc_adam": self._new_adam(reward, potential, config.disc_lr, 0.0),
