@@ -26,7 +26,7 @@ from phirl_gym.wrappers import REWARD_KINDS
 #: discriminator's confidence (label smoothing 0.2), penalise its slope (gradient penalty 1) and leave
 #: PHIRL's potential ``h`` to progress, out of the discriminator's logit (docs/experiments.md, sections
 #: 9-16; Lift's are not yet measured). PointLift fits ``h`` across demos at κ 20 and three times that
-#: scale, decayed (section 26).
+#: scale, decayed (section 26), and pays its level at weight 0.02 (section 27).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -43,6 +43,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "potential_scale": 3.0,
         "potential_decay": 0.003,
         "phi_pairs": "all",
+        "level_weight": 0.02,
     },
     "lift": {
         "hidden": (256, 256),
@@ -59,19 +60,25 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
 }
 #: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
 #: every 1000 steps (20 episodes in lockstep, ~0.03 s); a Lift evaluation costs ~20 s (10 x 300 steps).
+#: PointLift's episodes run the whole horizon, as Lift's do in the paper, with PHIRL's online step every
+#: 2000 steps (docs/experiments.md, section 27); Lift's still end at success (not yet measured otherwise).
 DEFAULT_RUN: dict[str, dict[str, Any]] = {
     "pointlift": {
         "update_every": 50,
         "policy_window": 1000,
         "eval_every": 1000,
         "eval_episodes": 20,
-        "online_every": 0,
+        "terminate_on_success": False,
+        "reward": "f_neg_level",
+        "online_every": 2000,
     },
     "lift": {
         "update_every": 100,
         "policy_window": 5000,
         "eval_every": 25_000,
         "eval_episodes": 10,
+        "terminate_on_success": True,
+        "reward": "f_neg",
         "online_every": 0,
     },
 }
@@ -123,7 +130,8 @@ CHOICES: dict[str, tuple[str, ...]] = {
 class RunConfig:
     """Everything that defines a training run (stored resolved as ``config.json``; a resume must match it).
 
-    Fields whose default is None take the env's value from :data:`DEFAULT_RUN` (:meth:`resolved`).
+    Fields whose default is None take the env's value from :data:`DEFAULT_RUN` (:meth:`resolved`);
+    ``hold_success`` holds the demos' last states whenever episodes do not end at success.
     """
 
     env: str = "pointlift"
@@ -166,12 +174,13 @@ class RunConfig:
     computed at sample time like every other transition."""
     normalize_reward: bool = True
     """PPO: divide relabelled rewards by their running std."""
-    reward: str = "f_neg"
+    reward: str | None = None
     """Reward the policy is trained on: ``f`` (AIRL's), ``g``, ``f_neg``: ``f`` with ``g`` mapped through
     ``log σ`` (monotone, never positive), so that the ``g`` part never pays the policy for staying near
     the demos' states instead of ending the episode at success; or ``f_neg_level``: ``f_neg`` plus
-    ``0.1·h(s')``, which pays staying at a high potential in episodes that run the whole horizon
-    (docs/method.md, section 2)."""
+    ``level_weight·h(s')`` (a trainer setting), which pays staying at a high potential in episodes that run
+    the whole horizon (docs/method.md, section 2). Default: the env's (PointLift ``f_neg_level``, Lift
+    ``f_neg``)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: none)."""
     torch_threads: int = 1
@@ -192,18 +201,21 @@ class RunConfig:
     SAC's policy is near-deterministic, the demos' actions get ``log π`` of -100 or less; the logit then
     separates demos by that term alone, and under label smoothing the discriminator drives ``g`` on the
     demos far down to offset it. None: unbounded (AIRL's)."""
-    hold_success: bool = False
+    hold_success: bool | None = None
     """Extend each successful demonstration with its final state held until the horizon (an absorbing
     self-loop, as DAC's absorbing state), so the discriminator has seen staying at success: demos stop at
-    their first success, training episodes run on."""
+    their first success, training episodes run on. Default: whenever episodes do not end at success
+    (``terminate_on_success``), so PointLift's yes and Lift's no."""
     keep_terminal_potential: bool = False
     """Compute ``f`` as if no transition were terminal: the potential of the state an episode terminates
     in is kept (``f = g + γh(s') − h(s)`` on the last step too) instead of zeroed. With
     ``terminate_on_success`` (the envs here end episodes no other way), ending at success then keeps the
     progress reached instead of paying back ``h``; the demos' ends are not terminal either."""
-    terminate_on_success: bool = True
+    terminate_on_success: bool | None = None
     """End training episodes at the first success, as the demonstrations end (their last transition is
-    then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes."""
+    then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes. The env's
+    success signal then tells the policy where the task ends, which a constant reward can exploit
+    (docs/experiments.md, section 5). Default: the env's (PointLift no, Lift yes)."""
     shape_warmup: int = 0
     """PHIRL: shaping steps on the annotated demos before training starts (their states first set the
     observation normaliser), so the policy's first rewards already follow progress; 0: none."""
@@ -232,6 +244,8 @@ class RunConfig:
         """
         self._check_choices()
         loop = {name: value for name, value in DEFAULT_RUN[self.env].items() if getattr(self, name) is None}
+        if self.hold_success is None:  # held states only where episodes run on past success
+            loop["hold_success"] = not loop.get("terminate_on_success", self.terminate_on_success)
         if self.method == "airl":  # nothing to annotate for: one grid can set the step for every method
             loop["online_every"] = 0
         return dataclasses.replace(
@@ -282,7 +296,7 @@ class RunConfig:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:
             raise ConfigError("method phirl needs progress annotations (--annotations)")
-        if self.hold_success and self.terminate_on_success:
+        if resolved.hold_success and resolved.terminate_on_success:
             raise ConfigError(
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
@@ -310,7 +324,8 @@ class RunConfig:
 
     def _check_choices(self) -> None:
         for name, allowed in CHOICES.items():
-            if getattr(self, name) not in allowed:
+            env_default = getattr(self, name) is None and RunConfig.__dataclass_fields__[name].default is None
+            if not env_default and getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
 
     def env_kwargs(self) -> dict[str, Any]:

@@ -75,7 +75,7 @@ def sample(field: dataclasses.Field, hint: object) -> tuple[list[str], object] |
     union = typing.get_origin(hint) in (typing.Union, types.UnionType)
     options = [a for a in typing.get_args(hint) if a is not type(None)] if union else [hint]
     if options == [bool]:
-        return ([flag] if field.default is False else ["--no-" + flag[2:]]), not field.default
+        return ([flag] if field.default is not True else ["--no-" + flag[2:]]), field.default is not True
     value = {int: 7, float: 0.25, str: "x.json"}.get(options[0])
     return None if value is None else ([flag, str(value)], value)
 

@@ -57,7 +57,7 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"annotations": ""}, "annotations"),
         ({"online_every": -1}, "online_every"),
         ({"online_rollouts": 0}, "online_rollouts"),
-        ({"hold_success": True}, "hold_success"),
+        ({"hold_success": True, "terminate_on_success": True}, "hold_success"),
         ({"shape_warmup": -1}, "shape_warmup"),
         ({"method": "airl", "shape_warmup": 10}, "shape_warmup"),
         ({"disc_log_pi_floor": float("nan")}, "disc_log_pi_floor"),
@@ -241,7 +241,18 @@ def test_the_paper_reading_stays_available_beside_the_measured_defaults():
     assert (default.w_r, default.w_rr, default.w_phi, default.w_rank) == (0.0, 0.0, 1.0, 1.0)
     assert (paper.w_r, paper.w_rr, paper.w_phi, paper.w_rank) == (1.0, 1.0, 1.0, 1.0)
     assert (paper.phi_pairs, paper.shape_target, paper.hidden) == ("demo", "g", (8,))
-    assert RunConfig().terminate_on_success and not RunConfig().hold_success
+
+
+def test_pointlift_runs_whole_episodes_by_default_and_held_states_follow_the_termination():
+    regimes = {
+        env: (run.terminate_on_success, run.hold_success, run.reward)
+        for env, run in ((env, RunConfig(env=env).resolved()) for env in ("pointlift", "lift"))
+    }
+    assert regimes == {"pointlift": (False, True, "f_neg_level"), "lift": (True, False, "f_neg")}
+    ends = RunConfig(env="pointlift", terminate_on_success=True).resolved()
+    assert ends.terminate_on_success and not ends.hold_success and ends.reward == "f_neg_level"
+    assert RunConfig(env="lift", terminate_on_success=False).resolved().hold_success
+    assert not RunConfig(env="pointlift", hold_success=False).resolved().hold_success
 
 
 def test_the_warm_up_shapes_the_fresh_trainer_before_any_round(tiny_data, tmp_path):

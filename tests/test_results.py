@@ -1,0 +1,66 @@
+"""The grids of the published results still describe the runs they hold.
+
+A grid sets only what it varies, so a change of the defaults changes what it would run. The grids the
+README and docs/experiments.md quote pin what later defaults changed; this checks, for every stored cell,
+that its grid resolved today gives the config the cell ran with (its ``config.json``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from phirl_gym.settings import RunConfig
+from phirl_gym.sweep.grid import load_grid
+
+RESULTS = Path(__file__).resolve().parent.parent / "results"
+#: Grids whose every cell ran from the grid as it stands; ``pointlift_decay``'s AIRL cells were copied
+#: from ``pointlift_fast`` (AIRL runs no shaping step; docs/experiments.md, section 26), so only its PHIRL
+#: cells are its own.
+GRIDS = {
+    "pointlift_fast": ("phirl", "airl"),
+    "pointlift_decay": ("phirl",),
+    "pointlift_kappa": ("phirl", "airl"),
+    "pointlift_kappa30": ("phirl", "airl"),
+    "pointlift_clip": ("phirl", "airl"),
+    "pointlift_clip_ph": ("phirl", "airl"),
+    "pointlift_online": ("phirl", "airl"),
+    "pointlift_online6000": ("phirl", "airl"),
+    "pointlift_online_decay": ("phirl", "airl"),
+    "pointlift_whole": ("phirl", "airl"),
+}
+#: Set per machine (the data files) or resolved by the env when the run starts (the horizon).
+NOT_COMPARED = {"dataset", "annotations", "horizon"}
+
+
+def differences(stored: RunConfig, fresh: RunConfig) -> dict[str, tuple[object, object]]:
+    """The fields (and trainer fields) in which two resolved configs differ."""
+    out = {}
+    for field in dataclasses.fields(RunConfig):
+        old, new = getattr(stored, field.name), getattr(fresh, field.name)
+        if field.name not in NOT_COMPARED and old != new:
+            if field.name == "trainer":
+                out.update(
+                    {f"trainer.{k}": (old.get(k), new.get(k)) for k in old if old.get(k) != new.get(k)}
+                )
+            else:
+                out[field.name] = (old, new)
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(GRIDS))
+def test_each_published_grid_resolves_to_the_configs_its_cells_ran_with(name):
+    grid = load_grid(RESULTS / name / "grid.toml")
+    checked = 0
+    for cell in grid.cells():
+        path = RESULTS / name / cell.path / "config.json"
+        if cell.method not in GRIDS[name] or not path.exists():
+            continue
+        stored = RunConfig.from_stored(json.loads(path.read_text())).resolved()
+        fresh = grid.run_config(cell, stored.dataset, stored.annotations).resolved()
+        assert not differences(stored, fresh), f"{name}/{cell.path}: {differences(stored, fresh)}"
+        checked += 1
+    assert checked >= 5, f"{name}: only {checked} stored cells"
