@@ -31,6 +31,7 @@ GRIDS = {
     "pointlift_online6000": ("phirl", "airl"),
     "pointlift_online_decay": ("phirl", "airl"),
     "pointlift_whole": ("phirl", "airl"),
+    "pointlift_whole_mh10": ("phirl", "airl"),
 }
 #: Set per machine (the data files) or resolved by the env when the run starts (the horizon).
 NOT_COMPARED = {"dataset", "annotations", "horizon"}
