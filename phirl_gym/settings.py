@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -324,9 +325,17 @@ class RunConfig:
 
     def _check_choices(self) -> None:
         for name, allowed in CHOICES.items():
-            env_default = getattr(self, name) is None and RunConfig.__dataclass_fields__[name].default is None
-            if not env_default and getattr(self, name) not in allowed:
-                raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if value not in allowed and not (value is None and name in DEFAULT_RUN.get(self.env, {})):
+                raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {value!r}")
+
+    def differences(self, other: RunConfig, ignore: Collection[str] = ()) -> dict[str, tuple[Any, Any]]:
+        """Fields (but those in ``ignore``) where this config and ``other`` differ, as ``(this, other)``."""
+        return {
+            f.name: (getattr(self, f.name), getattr(other, f.name))
+            for f in dataclasses.fields(self)
+            if f.name not in ignore and getattr(self, f.name) != getattr(other, f.name)
+        }
 
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of the run's env (its horizon, when the config sets one)."""

@@ -126,9 +126,8 @@ def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> tuple[RunCo
         raise ConfigError(f"{run_dir}: nothing to resume (no {CONFIG_FILE})")
     stored = resolve(RunConfig.from_stored(read_run_config(run_dir)))
     diff = [
-        f"{f.name}: stored {getattr(stored, f.name)!r}, given {getattr(config, f.name)!r}"
-        for f in dataclasses.fields(RunConfig)
-        if f.name != "online_demos" and getattr(stored, f.name) != getattr(config, f.name)
+        f"{name}: stored {old!r}, given {new!r}"
+        for name, (old, new) in stored.differences(config, ignore={"online_demos"}).items()
     ]
     if diff:
         raise ConfigError(f"{run_dir}: refusing to resume with a different config ({'; '.join(diff)})")

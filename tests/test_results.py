@@ -7,7 +7,6 @@ that its grid resolved today gives the config the cell ran with (its ``config.js
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import pytest
 
 from phirl_gym.settings import RunConfig
 from phirl_gym.sweep.grid import load_grid
+from phirl_gym.train import resolve
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
 #: Grids whose every cell ran from the grid as it stands; ``pointlift_decay``'s AIRL cells were copied
@@ -33,23 +33,8 @@ GRIDS = {
     "pointlift_whole": ("phirl", "airl"),
     "pointlift_whole_mh10": ("phirl", "airl"),
 }
-#: Set per machine (the data files) or resolved by the env when the run starts (the horizon).
-NOT_COMPARED = {"dataset", "annotations", "horizon"}
-
-
-def differences(stored: RunConfig, fresh: RunConfig) -> dict[str, tuple[object, object]]:
-    """The fields (and trainer fields) in which two resolved configs differ."""
-    out = {}
-    for field in dataclasses.fields(RunConfig):
-        old, new = getattr(stored, field.name), getattr(fresh, field.name)
-        if field.name not in NOT_COMPARED and old != new:
-            if field.name == "trainer":
-                out.update(
-                    {f"trainer.{k}": (old.get(k), new.get(k)) for k in old if old.get(k) != new.get(k)}
-                )
-            else:
-                out[field.name] = (old, new)
-    return out
+#: Set per machine: the data files.
+NOT_COMPARED = {"dataset", "annotations"}
 
 
 @pytest.mark.parametrize("name", sorted(GRIDS))
@@ -60,8 +45,9 @@ def test_each_published_grid_resolves_to_the_configs_its_cells_ran_with(name):
         path = RESULTS / name / cell.path / "config.json"
         if cell.method not in GRIDS[name] or not path.exists():
             continue
-        stored = RunConfig.from_stored(json.loads(path.read_text())).resolved()
-        fresh = grid.run_config(cell, stored.dataset, stored.annotations).resolved()
-        assert not differences(stored, fresh), f"{name}/{cell.path}: {differences(stored, fresh)}"
+        stored = resolve(RunConfig.from_stored(json.loads(path.read_text())))
+        fresh = resolve(grid.run_config(cell, stored.dataset, stored.annotations))
+        diff = stored.differences(fresh, ignore=NOT_COMPARED)
+        assert not diff, f"{name}/{cell.path}: {diff}"
         checked += 1
     assert checked >= 5, f"{name}: only {checked} stored cells"
