@@ -84,6 +84,20 @@ class RewardNet:
             ShapeError: ``states`` is not ``(N, obs_dim)``.
             InvalidValueError: ``states`` is empty or holds NaN or Inf.
         """
+    @property
+    def level_threshold(self) -> float | None:
+        """The potential above which ``f_neg_top`` pays the level, or None; saved with the net as a value."""
+    def with_level_anchors(self, start: _ArrayLike, end: _ArrayLike, level_from: float) -> RewardNet:
+        """A copy with :attr:`level_threshold` anchored at ``level_from`` (in [0, 1)).
+
+        The threshold is ``level_from`` of the way from the mean clipped potential of ``start`` (the
+        demos' first states) to that of ``end`` (the successful demos' last states), under the net's own
+        ``h``.
+
+        Raises:
+            ConfigError: ``level_from`` is not in [0, 1).
+            ShapeError, InvalidValueError: ``start`` or ``end`` is not ``(N, obs_dim)``, empty or not finite.
+        """
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """Shaped reward ``f``: obs and next_obs ``(N, obs_dim)``, terminated ``(N,)`` (bool or 0/1)."""
     def policy_reward(self, kind: str, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
@@ -91,10 +105,11 @@ class RewardNet:
 
         ``f``: :meth:`shaped`; ``g``: :meth:`reward`; ``f_neg``: ``log σ(g) + γ(1 − terminated)h(ŝ') − h(ŝ)``;
         ``f_neg_level``: ``log σ(g) + γ(1 − terminated)ĥ' − ĥ + w·ĥ'`` with ``ĥ`` the
-        :meth:`clipped_potential` and ``w`` :attr:`level_weight`. Inputs as in :meth:`shaped`.
+        :meth:`clipped_potential` and ``w`` :attr:`level_weight`; ``f_neg_top``: the same with the level
+        paid only above :attr:`level_threshold`, ``w·max(ĥ' − t, 0)``. Inputs as in :meth:`shaped`.
 
         Raises:
-            ConfigError: ``kind`` is unknown.
+            ConfigError: ``kind`` is unknown, or ``f_neg_top`` on a net without a level threshold.
             ShapeError, InvalidValueError: As :meth:`shaped`.
         """
     def moved_toward(self, target: RewardNet, rate: float) -> RewardNet:
@@ -243,6 +258,17 @@ class Trainer:
             ShapeError: ``states`` is not ``(N, obs_dim)``.
             InvalidValueError: ``states`` is empty or holds NaN or Inf.
         """
+    def set_level_anchors(self, start: _ArrayLike, end: _ArrayLike) -> None:
+        """Anchor the net's ``f_neg_top`` threshold at ``TrainerConfig.level_from``.
+
+        See :meth:`RewardNet.with_level_anchors`; snapshots keep the anchors, files the threshold's value.
+
+        Raises:
+            ShapeError, InvalidValueError: ``start`` or ``end`` is not ``(N, obs_dim)``, empty or not finite.
+        """
+    @property
+    def level_threshold(self) -> float | None:
+        """:attr:`RewardNet.level_threshold` of the current net."""
     def shaped(self, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:
         """``f`` of the current net."""
     def policy_reward(self, kind: str, obs: _ArrayLike, next_obs: _ArrayLike, terminated: _ArrayLike) -> _F32:

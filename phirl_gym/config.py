@@ -55,6 +55,12 @@ class TrainerConfig:
     much the potential's level, the progress reached, pays per step; stored with the net. The potential is
     fitted to ``potential_scale · progress_scale · progress / 100``, so its level grows with both scales
     (docs/method.md, section 2)."""
+    level_from: float = 0.8
+    """Where the policy reward ``f_neg_top`` starts paying the level, in [0, 1): the fraction of the way
+    from the mean potential of the demos' first states to that of the successful demos' last states,
+    under the current ``h`` (no labels: AIRL's nets get it too). ``f_neg_top`` pays
+    ``level_weight·max(ĥ' − t, 0)`` instead of ``level_weight·ĥ'``: staying near success, not hovering at
+    intermediate progress (docs/method.md, section 2)."""
     seed: int = 0
     """Seed of the weight initialisation and of the trainer's minibatch / demo sampling."""
     normalize_obs: bool = True

@@ -11,6 +11,7 @@ import numpy as np
 
 from phirl_gym._core import AnnotatedDemo
 from phirl_gym.data import load_annotations, read_robomimic, to_annotated_demos
+from phirl_gym.errors import DatasetError
 
 
 @dataclass
@@ -86,6 +87,25 @@ class Demonstrations:
     def obs_dim(self) -> int:
         """Width of one observation."""
         return int(self.expert.obs.shape[1])
+
+    def level_anchors(self) -> tuple[np.ndarray, np.ndarray]:
+        """``f_neg_top``'s level anchors: every demo's first state, every successful demo's last state.
+
+        They go to ``Trainer.set_level_anchors``.
+
+        Raises:
+            DatasetError: No demo of the dataset is successful.
+        """
+        demos = self.dataset.demos
+        successful = [d for d in demos if d.attrs.get("success", True)]
+        if not successful:
+            raise DatasetError(
+                f"{self.dataset.path}: no demo is successful (attribute 'success'), so reward f_neg_top "
+                "has no success states to anchor its level"
+            )
+        ends = [self.dataset.flat_next_obs(d, self.obs_keys)[-1] for d in successful]
+        starts = [self.dataset.flat_obs(d, self.obs_keys)[0] for d in demos]
+        return np.asarray(starts, np.float32), np.asarray(ends, np.float32)
 
 
 def load_demonstrations(

@@ -169,6 +169,8 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         trainer.set_demo_range(np.concatenate([demos.expert.obs, demos.expert.next_obs]))
     else:
         trainer = Trainer.load(checkpoint.trainer_path)
+    if config.reward == "f_neg_top":
+        trainer.set_level_anchors(*demos.level_anchors())
     trainer.add_annotated_demos(demos.annotated)
     if online:
         trainer.add_annotated_demos(online, online=True)

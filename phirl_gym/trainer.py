@@ -169,6 +169,19 @@ class Trainer(abc.ABC):
         """Set :attr:`demo_range` to the per-dimension min and max of ``states`` ``(N, obs_dim)``."""
 
     @abc.abstractmethod
+    def set_level_anchors(self, start: npt.ArrayLike, end: npt.ArrayLike) -> None:
+        """Anchor ``f_neg_top``'s threshold at ``level_from``.
+
+        The threshold is ``level_from`` of the way from the mean clipped potential of ``start`` (the demos'
+        first states) to that of ``end`` (the successful demos' last states).
+        """
+
+    @property
+    @abc.abstractmethod
+    def level_threshold(self) -> float | None:
+        """The potential above which ``f_neg_top`` pays the level under the current ``h``, or None."""
+
+    @abc.abstractmethod
     def shaped(self, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike) -> _F32:
         """``f`` of the current net."""
 

@@ -3,7 +3,8 @@
 //! Tensor names follow a torch `nn.Sequential` state dict (`reward.0.weight`, ..., `potential.0.weight`,
 //! ..., `obs_mean`, `obs_var`, and `demo_low`, `demo_high` once the net has a demonstrations' range);
 //! metadata holds `format`, `format_version`, `gamma`, `hidden`, `level_weight` (absent from files
-//! written before it: [`LEGACY_LEVEL_WEIGHT`]), `obs_dim` and `obs_keys`. Trainer files add `obs_count`,
+//! written before it: [`LEGACY_LEVEL_WEIGHT`]), `obs_dim`, `obs_keys` and, for a net with level anchors,
+//! `level_threshold` (the anchored threshold's value when saved; it loads as fixed). Trainer files add `obs_count`,
 //! the Adam moments (`disc_adam.m.<name>`, `disc_adam.v.<name>`, `shape_adam.m.<name>`,
 //! `shape_adam.v.<name>`) and metadata for the config (`trainer_config`: the core fields of `TrainerConfig`
 //! as a JSON object, see `TrainerConfig::to_json`), Adam steps, RNG and rounds.
@@ -20,7 +21,7 @@ use safetensors::SafeTensorError;
 use crate::error::{CoreError, Result};
 use crate::file_err;
 use crate::nn::RunningNorm;
-use crate::reward::{NetParams, RewardNet, StateRange, LEGACY_LEVEL_WEIGHT};
+use crate::reward::{LevelThreshold, NetParams, RewardNet, StateRange, LEGACY_LEVEL_WEIGHT};
 use crate::trainer::{Optimizer, Trainer, TrainerConfig};
 
 pub const FORMAT_VERSION: u32 = 1;
@@ -70,7 +71,7 @@ fn net_tensors(net: &RewardNet) -> Vec<OwnedTensor> {
 
 fn net_metadata(net: &RewardNet, format: &str) -> HashMap<String, String> {
     let obs_keys = serde_json::to_string(&net.obs_keys).unwrap_or_else(|_| "null".into());
-    HashMap::from([
+    let mut out = HashMap::from([
         ("format".into(), format.into()),
         ("format_version".into(), FORMAT_VERSION.to_string()),
         ("gamma".into(), net.gamma.to_string()),
@@ -78,7 +79,11 @@ fn net_metadata(net: &RewardNet, format: &str) -> HashMap<String, String> {
         ("level_weight".into(), net.level_weight.to_string()),
         ("obs_dim".into(), net.obs_dim.to_string()),
         ("obs_keys".into(), obs_keys),
-    ])
+    ]);
+    if let Some(threshold) = net.level_threshold_value() {
+        out.insert("level_threshold".into(), threshold.to_string());
+    }
+    out
 }
 
 fn serialize(tensors: &[OwnedTensor], metadata: HashMap<String, String>) -> Result<Vec<u8>> {
@@ -271,6 +276,13 @@ fn net_from_parsed(file: &Parsed, formats: &[&str]) -> Result<RewardNet> {
     }
     net.norm = RunningNorm { mean: Array1::from(mean), var: Array1::from(var), count: 0.0 };
     net.demo_range = demo_range_from_parsed(file, obs_dim)?;
+    if file.has_meta("level_threshold") {
+        let threshold: f32 = file.parse("level_threshold")?;
+        if !threshold.is_finite() {
+            return Err(file_err!("{}: metadata 'level_threshold' must be finite, got {threshold}", file.source));
+        }
+        net.level_threshold = Some(LevelThreshold::Fixed(threshold));
+    }
     Ok(net)
 }
 
@@ -379,6 +391,23 @@ mod tests {
         metadata.insert("level_weight".into(), "-1".into());
         let text = format!("{:?}", net_from_bytes(&serialize(&net_tensors(&net), metadata).expect("ok"), "neg.st"));
         assert!(text.contains("neg.st") && text.contains("level_weight"), "{text}");
+    }
+
+    #[test]
+    fn an_anchored_level_threshold_is_saved_as_its_value_and_loads_fixed() {
+        let mut net = RewardNet::new(2, &[4], 0.9, 0, None).expect("valid");
+        let plain = net_from_bytes(&net_to_bytes(&net).expect("saved"), "plain.st").expect("ok");
+        assert_eq!(plain.level_threshold, None);
+        net.set_level_anchors(&ndarray::array![[0.1f32, 0.2]].view(), &ndarray::array![[0.5f32, -0.5]].view(), 0.8)
+            .expect("ok");
+        let value = net.level_threshold_value().expect("anchored");
+        let back = net_from_bytes(&net_to_bytes(&net).expect("saved"), "top.st").expect("ok");
+        assert_eq!(back.level_threshold, Some(LevelThreshold::Fixed(value)));
+        let mut metadata = net_metadata(&net, NET_FORMAT);
+        metadata.insert("level_threshold".into(), "inf".into());
+        let bad = serialize(&net_tensors(&net), metadata).expect("ok");
+        let err = net_from_bytes(&bad, "inf.st").expect_err("refused").to_string();
+        assert!(err.contains("inf.st") && err.contains("level_threshold"), "{err}");
     }
 
     #[test]

@@ -249,6 +249,25 @@ impl RewardNet {
         Ok(RewardNet { inner })
     }
 
+    /// The potential above which `f_neg_top` pays the level, or None (no anchors were set).
+    #[getter]
+    fn level_threshold(&self) -> Option<f32> {
+        self.inner.level_threshold_value()
+    }
+
+    /// A copy whose `f_neg_top` threshold is anchored (`Trainer.set_level_anchors`).
+    fn with_level_anchors(
+        &self,
+        start: &Bound<'_, PyAny>,
+        end: &Bound<'_, PyAny>,
+        level_from: f32,
+    ) -> PyResult<RewardNet> {
+        let (start, end) = (matrix(start, "start")?, matrix(end, "end")?);
+        let mut inner = self.inner.clone();
+        inner.set_level_anchors(&start.view(), &end.view(), level_from).py()?;
+        Ok(RewardNet { inner })
+    }
+
     fn shaped<'py>(
         &self,
         py: Python<'py>,
@@ -571,6 +590,16 @@ impl Trainer {
     fn set_demo_range(&mut self, states: &Bound<'_, PyAny>) -> PyResult<()> {
         let states = matrix(states, "states")?;
         self.inner.net.set_demo_range(&states.view()).py()
+    }
+
+    fn set_level_anchors(&mut self, start: &Bound<'_, PyAny>, end: &Bound<'_, PyAny>) -> PyResult<()> {
+        let (start, end) = (matrix(start, "start")?, matrix(end, "end")?);
+        self.inner.set_level_anchors(&start.view(), &end.view()).py()
+    }
+
+    #[getter]
+    fn level_threshold(&self) -> Option<f32> {
+        self.inner.net.level_threshold_value()
     }
 
     fn shaped<'py>(

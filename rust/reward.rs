@@ -14,22 +14,26 @@ pub const LEGACY_LEVEL_WEIGHT: f32 = 0.1;
 
 /// The reward a policy is trained on (`RunConfig.reward`): `f = g + γh' − h`; `g`; `f_neg = log σ(g) +
 /// γh' − h` (never above the potential part); `f_neg_level = log σ(g) + γĥ' − ĥ + w·ĥ'`, with `ĥ` the
-/// potential at the state clipped to the demonstrations' range and `w` = [`RewardNet::level_weight`].
+/// potential at the state clipped to the demonstrations' range and `w` = [`RewardNet::level_weight`];
+/// `f_neg_top = log σ(g) + γĥ' − ĥ + w·max(ĥ' − t, 0)`, the level paid only above the threshold `t` of
+/// [`RewardNet::level_threshold`] (near success).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PolicyReward {
     F,
     G,
     FNeg,
     FNegLevel,
+    FNegTop,
 }
 
 impl PolicyReward {
     /// Every kind with its name, in the order users see them.
-    pub const ALL: [(&'static str, PolicyReward); 4] = [
+    pub const ALL: [(&'static str, PolicyReward); 5] = [
         ("f", PolicyReward::F),
         ("g", PolicyReward::G),
         ("f_neg", PolicyReward::FNeg),
         ("f_neg_level", PolicyReward::FNegLevel),
+        ("f_neg_top", PolicyReward::FNegTop),
     ];
 
     pub fn parse(name: &str) -> Result<Self> {
@@ -88,6 +92,17 @@ pub struct StateRange {
     pub high: Array1<f32>,
 }
 
+/// Where `f_neg_top` starts paying the level.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LevelThreshold {
+    /// The fraction `from` of the way from the mean clipped potential of the demonstrations' first states
+    /// (`start`) to that of the successful demonstrations' last states (`end`), under the net's current
+    /// `h`, so it follows `h` as it trains. Labels take no part: AIRL's nets get it too.
+    Anchored { start: Array2<f32>, end: Array2<f32>, from: f32 },
+    /// The value an anchored threshold had when the net was saved.
+    Fixed(f32),
+}
+
 /// Reward MLP `g`, potential MLP `h`, the input normaliser and, once set, the demonstrations' range.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RewardNet {
@@ -100,6 +115,8 @@ pub struct RewardNet {
     pub params: NetParams,
     pub norm: RunningNorm,
     pub demo_range: Option<StateRange>,
+    /// Where `f_neg_top` starts paying the level (set with [`Self::set_level_anchors`]).
+    pub level_threshold: Option<LevelThreshold>,
 }
 
 impl RewardNet {
@@ -118,6 +135,7 @@ impl RewardNet {
             params: NetParams { reward, potential },
             norm: RunningNorm::new(obs_dim),
             demo_range: None,
+            level_threshold: None,
         })
     }
 
@@ -138,6 +156,34 @@ impl RewardNet {
         self.demo_range =
             Some(StateRange { low: fold(f32::INFINITY, f32::min), high: fold(f32::NEG_INFINITY, f32::max) });
         Ok(())
+    }
+
+    /// Anchors [`Self::level_threshold`]: `start` holds the demonstrations' first states, `end` the
+    /// successful demonstrations' last states, `from` lies in [0, 1).
+    pub fn set_level_anchors(&mut self, start: &ArrayView2<f32>, end: &ArrayView2<f32>, from: f32) -> Result<()> {
+        check_level_from(from)?;
+        for (field, states) in [("start", start), ("end", end)] {
+            self.check_obs(field, states)?;
+            if states.nrows() == 0 {
+                return Err(value_err!("level anchors {field} must hold at least one state"));
+            }
+        }
+        self.level_threshold = Some(LevelThreshold::Anchored { start: start.to_owned(), end: end.to_owned(), from });
+        Ok(())
+    }
+
+    /// The potential above which `f_neg_top` pays the level (see [`LevelThreshold`]); None without anchors.
+    pub fn level_threshold_value(&self) -> Option<f32> {
+        match &self.level_threshold {
+            None => None,
+            Some(LevelThreshold::Fixed(t)) => Some(*t),
+            Some(LevelThreshold::Anchored { start, end, from }) => {
+                let mean =
+                    |s: &Array2<f32>| self.params.potential.forward(&self.clipped_inputs(&s.view()).view()).mean();
+                let (h0, h1) = (mean(start).unwrap_or(0.0), mean(end).unwrap_or(0.0));
+                Some(h0 + from * (h1 - h0))
+            }
+        }
     }
 
     /// `h(ŝ)` of each row clipped, per dimension, to [`Self::demo_range`]: flat beyond the demonstrated
@@ -199,17 +245,27 @@ impl RewardNet {
         let g = self.params.reward.forward(&x.view());
         let (x, x_next) = match kind {
             PolicyReward::G => return Ok(g),
-            PolicyReward::FNegLevel => (self.clipped_inputs(obs), self.clipped_inputs(next_obs)),
+            PolicyReward::FNegLevel | PolicyReward::FNegTop => {
+                (self.clipped_inputs(obs), self.clipped_inputs(next_obs))
+            }
             PolicyReward::F | PolicyReward::FNeg => (x, self.normalize(next_obs)),
         };
         let (h, h_next) = (self.params.potential.forward(&x.view()), self.params.potential.forward(&x_next.view()));
-        let (gamma, level) = (self.gamma, if kind == PolicyReward::FNegLevel { self.level_weight } else { 0.0 });
+        let (level, floor) = match kind {
+            PolicyReward::FNegLevel => (self.level_weight, f32::NEG_INFINITY),
+            PolicyReward::FNegTop => (self.level_weight, self.level_threshold_value().ok_or_else(|| {
+                config_err!("reward kind f_neg_top needs the net's level threshold: none was set (Trainer.set_level_anchors)")
+            })?),
+            _ => (0.0, f32::NEG_INFINITY),
+        };
+        let paid = |hn: f32| if floor == f32::NEG_INFINITY { hn } else { (hn - floor).max(0.0) };
+        let gamma = self.gamma;
         let step = |g: f32| if kind == PolicyReward::F { g } else { log_sigmoid(g) };
         Ok(ndarray::Zip::from(&g)
             .and(&h)
             .and(&h_next)
             .and(terminated)
-            .map_collect(|&g, &h, &hn, &d| step(g) + gamma * (1.0 - d) * hn - h + level * hn))
+            .map_collect(|&g, &h, &hn, &d| step(g) + gamma * (1.0 - d) * hn - h + level * paid(hn)))
     }
 
     /// This net moved `rate` of the way toward `target` (a Polyak average): every tensor, and the
@@ -243,6 +299,7 @@ impl RewardNet {
         out.norm.count = target.norm.count;
         out.demo_range = target.demo_range.clone();
         out.level_weight = target.level_weight;
+        out.level_threshold = target.level_threshold.clone();
         Ok(out)
     }
 
@@ -258,6 +315,14 @@ impl RewardNet {
         }
         check_finite(field, obs.iter())
     }
+}
+
+/// `f_neg_top`'s `level_from` must lie in [0, 1).
+pub fn check_level_from(from: f32) -> Result<()> {
+    if !(0.0..1.0).contains(&from) {
+        return Err(config_err!("level_from must lie in [0, 1), got {from}"));
+    }
+    Ok(())
 }
 
 /// `f_neg_level`'s level weight must be a finite number >= 0.
@@ -341,6 +406,57 @@ mod tests {
             let expected = log_sig + 0.9 * live * hcn[i] - hc[i] + 0.37 * hcn[i];
             assert!((level[i] - expected).abs() < 1e-5);
         }
+    }
+
+    #[test]
+    fn the_top_level_pays_only_above_its_anchored_threshold() {
+        let mut net = RewardNet::new(2, &[4], 0.9, 3, None).and_then(|n| n.with_level_weight(0.37)).expect("valid");
+        net.set_demo_range(&array![[-0.5f32, -0.5], [0.5, 0.5]].view()).expect("ok");
+        let (start, end) = (array![[0.1f32, -0.2], [0.0, 0.3]], array![[0.4f32, 0.4]]);
+        net.set_level_anchors(&start.view(), &end.view(), 0.6).expect("ok");
+        let mean = |s: &Array2<f32>| net.clipped_potential(&s.view()).expect("ok").mean().expect("rows");
+        let t = mean(&start) + 0.6 * (mean(&end) - mean(&start));
+        assert!((net.level_threshold_value().expect("anchored") - t).abs() < 1e-6);
+        let obs = array![[0.1f32, 0.2], [0.3, -0.4], [2.0, 0.0], [0.4, 0.4]];
+        let next = array![[1.0f32, 2.0], [-1.0, 0.5], [0.0, -3.0], [0.4, 0.4]];
+        let done = array![0.0f32, 1.0, 0.0, 0.0];
+        let top = net.policy_reward(PolicyReward::FNegTop, &obs.view(), &next.view(), &done.view()).expect("ok");
+        let (g, hc, hcn) = (
+            net.reward(&obs.view()).expect("ok"),
+            net.clipped_potential(&obs.view()).expect("ok"),
+            net.clipped_potential(&next.view()).expect("ok"),
+        );
+        for i in 0..4 {
+            let log_sig = -(1.0 + (-g[i]).exp()).ln();
+            let expected = log_sig + 0.9 * (1.0 - done[i]) * hcn[i] - hc[i] + 0.37 * (hcn[i] - t).max(0.0);
+            assert!((top[i] - expected).abs() < 1e-5);
+        }
+        // The threshold follows h: a net moved elsewhere has another.
+        let other = RewardNet::new(2, &[4], 0.9, 4, None).expect("valid");
+        let mut moved = net.moved_toward(&other, 1.0).expect("ok");
+        moved.level_threshold = net.level_threshold.clone();
+        assert_ne!(moved.level_threshold_value(), net.level_threshold_value());
+    }
+
+    #[test]
+    fn the_top_level_needs_anchors_of_the_net_s_width_and_a_fraction_in_range() {
+        let mut net = RewardNet::new(2, &[4], 0.9, 3, None).expect("valid");
+        let obs = array![[0.1f32, 0.2]];
+        let err = net.policy_reward(PolicyReward::FNegTop, &obs.view(), &obs.view(), &array![0.0f32].view());
+        assert!(err.expect_err("no anchors").to_string().contains("f_neg_top"));
+        for bad in [-0.1f32, 1.0, f32::NAN] {
+            let err = net.set_level_anchors(&obs.view(), &obs.view(), bad).expect_err("refused");
+            assert!(err.to_string().contains("level_from"), "{err}");
+        }
+        let wide = array![[0.1f32, 0.2, 0.3]];
+        assert!(net
+            .set_level_anchors(&wide.view(), &obs.view(), 0.5)
+            .expect_err("width")
+            .to_string()
+            .contains("start"));
+        let empty = Array2::<f32>::zeros((0, 2));
+        assert!(net.set_level_anchors(&obs.view(), &empty.view(), 0.5).expect_err("empty").to_string().contains("end"));
+        assert_eq!(net.level_threshold, None);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use ndarray::{concatenate, Axis};
+use ndarray::{concatenate, ArrayView2, Axis};
 use rand::seq::index;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::airl::{discriminator_loss, Batch, DiscMetrics, DiscSettings, Potential};
 use crate::error::Result;
 use crate::nn::Adam;
-use crate::reward::{check_level_weight, NetParams, RewardNet, LEGACY_LEVEL_WEIGHT};
+use crate::reward::{check_level_from, check_level_weight, NetParams, RewardNet, LEGACY_LEVEL_WEIGHT};
 use crate::shaping::{shaping_loss, Demo, ShapingLosses};
 use crate::{config_err, value_err};
 
@@ -27,6 +27,9 @@ pub struct TrainerConfig {
     /// Files written before this field existed paid the level at [`LEGACY_LEVEL_WEIGHT`]: they load so.
     #[serde(default = "legacy_level_weight")]
     pub level_weight: f32,
+    /// Files written before this field existed had no `f_neg_top`: they load with the default.
+    #[serde(default = "default_level_from")]
+    pub level_from: f32,
     pub seed: u64,
     pub normalize_obs: bool,
     pub disc_lr: f32,
@@ -99,6 +102,10 @@ fn one() -> f32 {
 
 fn legacy_level_weight() -> f32 {
     LEGACY_LEVEL_WEIGHT
+}
+
+fn default_level_from() -> f32 {
+    0.8
 }
 
 /// What the segment returns of eq. 5, 6 and 8 sum (`TrainerConfig.shape_target`).
@@ -206,7 +213,8 @@ impl TrainerConfig {
         if self.disc_trains_potential && !self.disc_sees_potential {
             return Err(config_err!("disc_trains_potential needs disc_sees_potential (h is not in the logit)"));
         }
-        check_level_weight(self.level_weight)
+        check_level_weight(self.level_weight)?;
+        check_level_from(self.level_from)
     }
 
     /// The settings of the discriminator loss: smoothing, how the potential takes part, the penalty.
@@ -291,6 +299,11 @@ impl Trainer {
         }
         if online { &mut self.online } else { &mut self.demos }.extend(demos);
         Ok(())
+    }
+
+    /// Anchors the net's `f_neg_top` threshold at `level_from` (see [`crate::reward::LevelThreshold`]).
+    pub fn set_level_anchors(&mut self, start: &ArrayView2<f32>, end: &ArrayView2<f32>) -> Result<()> {
+        self.net.set_level_anchors(start, end, self.config.level_from)
     }
 
     /// All annotated demos: the dataset's, then the online ones.
@@ -482,6 +495,7 @@ pub mod tests {
             hidden: vec![16, 16],
             gamma: 0.99,
             level_weight: 0.1,
+            level_from: 0.8,
             seed: 7,
             normalize_obs: true,
             disc_lr: 1e-3,

@@ -111,6 +111,7 @@ def config(hidden: Sequence[int], **overrides) -> TrainerConfig:
         hidden=tuple(hidden),
         gamma=0.97,
         level_weight=0.37,
+        level_from=0.55,
         seed=11,
         disc_lr=1e-3,
         shape_lr=4e-4,
@@ -326,20 +327,26 @@ def test_policy_rewards_match_in_every_backend_snapshot_and_file(kind, tmp_path)
     dim = 5
     rust, twin, rng = synced_pair(dim, config((16, 8)), warm_up=True, tmp_dir=tmp_path)
     states = random_obs(rng, 40, dim)
+    start, end = random_obs(rng, 6, dim), random_obs(rng, 4, dim)
     for trainer in (rust, twin):
         trainer.set_demo_range(states)
+        trainer.set_level_anchors(start, end)
     obs, next_obs = 3 * random_obs(rng, 97, dim), 3 * random_obs(rng, 97, dim)
     terminated = (rng.random(97) < 0.3).astype(np.float32)
     g = twin.reward(obs).astype(np.float64)
-    h, h_next = (
-        twin.clipped_potential(x) if kind == "f_neg_level" else twin.potential(x) for x in (obs, next_obs)
-    )
+    clipped = kind in ("f_neg_level", "f_neg_top")
+    h, h_next = (twin.clipped_potential(x) if clipped else twin.potential(x) for x in (obs, next_obs))
+    h0, h1 = (float(twin.clipped_potential(x).astype(np.float64).mean()) for x in (start, end))
+    threshold = h0 + twin.config.level_from * (h1 - h0)
+    assert rust.level_threshold == pytest.approx(threshold, rel=1e-5, abs=1e-6)
     potential_part = twin.config.gamma * (1 - terminated) * h_next - h
+    log_sigmoid = -np.log1p(np.exp(-g))
     expect = {
         "f": g + potential_part,
         "g": g,
-        "f_neg": -np.log1p(np.exp(-g)) + potential_part,
-        "f_neg_level": -np.log1p(np.exp(-g)) + potential_part + twin.config.level_weight * h_next,
+        "f_neg": log_sigmoid + potential_part,
+        "f_neg_level": log_sigmoid + potential_part + twin.config.level_weight * h_next,
+        "f_neg_top": log_sigmoid + potential_part + twin.config.level_weight * np.maximum(h_next - threshold, 0),
     }[kind]
     twin.save(tmp_path / "torch.safetensors")
     sources = {
@@ -707,6 +714,10 @@ def bad_calls(dim: int, demo: AnnotatedDemo, wide: AnnotatedDemo) -> dict[str, C
         "short terminated, level": lambda t: t.policy_reward("f_neg_level", obs, obs, np.zeros(4)),
         "NaN terminated, f_neg": lambda t: t.policy_reward("f_neg", obs, obs, np.full(5, np.nan)),
         "NaN next_obs, g": lambda t: t.policy_reward("g", obs, nan, np.zeros(5)),
+        "top level without anchors": lambda t: t.policy_reward("f_neg_top", obs, obs, np.zeros(5)),
+        "empty level anchors": lambda t: t.set_level_anchors(obs[:0], obs),
+        "NaN level anchors": lambda t: t.set_level_anchors(obs, nan),
+        "level anchors of another width": lambda t: t.set_level_anchors(obs[:, 1:], obs),
     }
 
 

@@ -293,3 +293,43 @@ def test_a_run_s_reward_keeps_the_range_of_its_demonstrations(tiny_data, tmp_pat
     low, high = RewardNet.load(run / "reward.safetensors").demo_range
     np.testing.assert_array_equal(low, states.min(axis=0))
     np.testing.assert_array_equal(high, states.max(axis=0))
+
+
+TOP_LEVEL = {"terminate_on_success": False, "hold_success": True, "reward": "f_neg_top"}
+
+
+def test_a_top_level_run_anchors_its_threshold_at_the_demos_start_and_success_states(tiny_data, tmp_path):
+    """``f_neg_top``'s threshold sits ``level_from`` of the way from the demos' first states' potential
+    to their successful last states', and the saved reward keeps its value."""
+    from phirl_gym import RewardNet
+    from phirl_gym.data import read_robomimic
+    from phirl_gym.train import resolve, train
+
+    config = resolve(tiny_run(tiny_data, timesteps=100, eval_every=0, **TOP_LEVEL))
+    net = RewardNet.load(train(config, tmp_path / "r", progress=False) / "reward.safetensors")
+    dataset = read_robomimic(tiny_data[0])
+    keys = net.obs_keys
+    start = np.stack([dataset.flat_obs(d, keys)[0] for d in dataset.demos])
+    successful = [d for d in dataset.demos if d.attrs["success"]]
+    assert 0 < len(successful) < len(dataset.demos)  # the anchors must tell the two kinds apart
+    end = np.stack([dataset.flat_next_obs(d, keys)[-1] for d in successful])
+    h0, h1 = (float(net.clipped_potential(x).astype(np.float64).mean()) for x in (start, end))
+    assert net.level_threshold == pytest.approx(h0 + config.trainer_config().level_from * (h1 - h0), rel=1e-5)
+
+
+def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(tiny_data, tmp_path):
+    import shutil
+
+    import h5py
+
+    from phirl_gym.errors import DatasetError
+    from phirl_gym.train import train
+
+    failed = tmp_path / "failed.hdf5"
+    shutil.copy(tiny_data[0], failed)
+    with h5py.File(failed, "r+") as f:
+        for demo in f["data"].values():
+            demo.attrs["success"] = False
+    config = tiny_run((failed, tiny_data[1]), timesteps=100, eval_every=0, **TOP_LEVEL)
+    with pytest.raises(DatasetError, match=r"failed\.hdf5.*no demo is successful"):
+        train(config, tmp_path / "r", progress=False)

@@ -28,7 +28,10 @@ def expected_reward(net, kind, obs, next_obs, terminated):
     log_sigmoid = -np.log1p(np.exp(-g.astype(np.float64)))
     f_neg = f - g + log_sigmoid
     h, h_next = clipped_h(net, obs), clipped_h(net, next_obs)
-    f_neg_level = log_sigmoid + net.gamma * (1 - terminated) * h_next - h + net.level_weight * h_next
+    potential_part = net.gamma * (1 - terminated) * h_next - h
+    f_neg_level = log_sigmoid + potential_part + net.level_weight * h_next
+    if kind == "f_neg_top":
+        return log_sigmoid + potential_part + net.level_weight * np.maximum(h_next - net.level_threshold, 0)
     return {"f": f, "g": g, "f_neg": f_neg, "f_neg_level": f_neg_level}[kind]
 
 
@@ -38,10 +41,12 @@ def narrow_range(net, env):
     return net.with_demo_range(states)
 
 
-@pytest.mark.parametrize("kind", ["f", "g", "f_neg", "f_neg_level"])
+@pytest.mark.parametrize("kind", ["f", "g", "f_neg", "f_neg_level", "f_neg_top"])
 def test_gym_wrapper_emits_the_learned_reward_and_keeps_the_env_reward(kind):
     env, net = pointlift_net(seed=3, level_weight=0.37)
     net = narrow_range(net, env)
+    starts = np.stack([env.reset(seed=s)[0] for s in range(4)])
+    net = net.with_level_anchors(starts, starts[:1] + 0.05, 0.5)
     wrapped = PHIRLReward(env, net, reward=kind)
     obs, _ = wrapped.reset(seed=0)
     raw = gym.make("phirl_gym/PointLift-v0")

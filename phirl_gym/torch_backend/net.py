@@ -129,24 +129,31 @@ class TorchRewardNet(nn.Module):
         next_obs: torch.Tensor,
         terminated: torch.Tensor,
         demo_range: tuple[torch.Tensor, torch.Tensor] | None,
+        level_threshold: float | None = None,
     ) -> torch.Tensor:
         """The policy's reward of ``kind`` (``RewardNet.policy_reward`` in ``rust/reward.rs``).
 
         ``kind`` is one of ``_core.REWARD_KINDS`` (checked by the caller); ``demo_range`` is the
-        ``(low, high)`` ``f_neg_level`` clips the potential's states to (None: no clipping).
+        ``(low, high)`` ``f_neg_level`` and ``f_neg_top`` clip the potential's states to (None: no
+        clipping); ``level_threshold`` is where ``f_neg_top`` starts paying the level (needed for it).
         """
         if kind == "f":
             return self.shaped(obs, next_obs, terminated)
         g = self.g(self.normalize(obs))
         if kind == "g":
             return g
-        level = kind == "f_neg_level"
+        level = kind in ("f_neg_level", "f_neg_top")
         if level and demo_range is not None:
             obs, next_obs = torch.clamp(obs, *demo_range), torch.clamp(next_obs, *demo_range)
         h, h_next = self.h(self.normalize(obs)), self.h(self.normalize(next_obs))
         live = 1.0 - terminated.to(self.dtype)
         weight = self.level_weight if level else 0.0
-        return torch.nn.functional.logsigmoid(g) + self.gamma * live * h_next - h + weight * h_next
+        paid = h_next
+        if kind == "f_neg_top":
+            if level_threshold is None:
+                raise ValueError("f_neg_top needs level_threshold")
+            paid = torch.clamp(h_next - level_threshold, min=0.0)
+        return torch.nn.functional.logsigmoid(g) + self.gamma * live * h_next - h + weight * paid
 
     @torch.no_grad()
     def update_normalizer(self, x: torch.Tensor) -> None:

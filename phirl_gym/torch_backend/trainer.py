@@ -30,6 +30,11 @@ from phirl_gym.torch_backend.losses import ShapingLosses, discriminator_loss, sh
 from phirl_gym.torch_backend.net import TorchRewardNet
 from phirl_gym.trainer import Trainer
 
+#: The core's wording when ``f_neg_top`` is asked of a net without a level threshold.
+NO_LEVEL_THRESHOLD = (
+    "reward kind f_neg_top needs the net's level threshold: none was set (Trainer.set_level_anchors)"
+)
+
 _F32 = npt.NDArray[np.float32]
 _SHAPING_METRICS = ("loss_r", "loss_rr", "loss_phi", "loss_rank", "loss_shape")
 _OPTIMIZERS = ("disc_adam", "shape_adam")
@@ -136,6 +141,7 @@ class TorchTrainer:
             "shape_adam": self._new_adam(reward, potential, config.shape_lr, config.potential_decay),
         }
         self._load_core_state()
+        self._level_anchors: tuple[_F32, _F32] | None = None
         self._n_rounds = core.n_rounds
         self._demos = DemoBank(core.obs_dim, config.progress_scale, config.success_threshold, device, dtype)
 
@@ -364,6 +370,22 @@ class TorchTrainer:
         """Set :attr:`demo_range` to the per-dimension min and max of ``states`` ``(N, obs_dim)``."""
         self.core.set_demo_range(states)
 
+    def set_level_anchors(self, start: npt.ArrayLike, end: npt.ArrayLike) -> None:
+        """Anchor ``f_neg_top``'s threshold (the core checks the anchors and keeps them for snapshots)."""
+        self.core.set_level_anchors(start, end)
+        self._level_anchors = (np.asarray(start, np.float32), np.asarray(end, np.float32))
+
+    @property
+    def level_threshold(self) -> float | None:
+        """``level_from`` of the way between the anchors' mean clipped potentials.
+
+        Without anchors, the core's value: a loaded file's, or None.
+        """
+        if self._level_anchors is None:
+            return self.core.level_threshold
+        start, end = (float(self.clipped_potential(states).mean()) for states in self._level_anchors)
+        return start + self._config.level_from * (end - start)
+
     def shaped(self, obs: npt.ArrayLike, next_obs: npt.ArrayLike, terminated: npt.ArrayLike) -> _F32:
         """``f`` of the current net; ``terminated`` ``(N,)`` bool or 0/1."""
         return self.policy_reward("f", obs, next_obs, terminated)
@@ -387,8 +409,13 @@ class TorchTrainer:
         inputs.check_finite(done, "terminated")
         demo_range = self.demo_range
         bounds = None if demo_range is None else (self._tensor(demo_range[0]), self._tensor(demo_range[1]))
+        threshold = self.level_threshold if kind == "f_neg_top" else None
+        if kind == "f_neg_top" and threshold is None:
+            raise ConfigError(NO_LEVEL_THRESHOLD)
         return _numpy(
-            self.net.policy_reward(kind, self._tensor(x), self._tensor(x_next), self._tensor(done), bounds)
+            self.net.policy_reward(
+                kind, self._tensor(x), self._tensor(x_next), self._tensor(done), bounds, threshold
+            )
         )
 
     def reward_net(self) -> _core.RewardNet:
