@@ -27,7 +27,8 @@ from phirl_gym.wrappers import REWARD_KINDS
 #: discriminator's confidence (label smoothing 0.2), penalise its slope (gradient penalty 1) and leave
 #: PHIRL's potential ``h`` to progress, out of the discriminator's logit (docs/experiments.md, sections
 #: 9-16; Lift's are not yet measured). PointLift fits ``h`` across demos at κ 20 and three times that
-#: scale, decayed (section 26), and pays its level at weight 0.02 (section 27).
+#: scale, decayed (section 26), and pays its level at weight 0.25 above the threshold ``level_from`` 0.8
+#: sets (reward ``f_neg_top``, section 28).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -44,7 +45,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "potential_scale": 3.0,
         "potential_decay": 0.003,
         "phi_pairs": "all",
-        "level_weight": 0.02,
+        "level_weight": 0.25,
     },
     "lift": {
         "hidden": (256, 256),
@@ -62,7 +63,8 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
 #: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
 #: every 1000 steps (20 episodes in lockstep, ~0.03 s); a Lift evaluation costs ~20 s (10 x 300 steps).
 #: PointLift's episodes run the whole horizon, as Lift's do in the paper, with PHIRL's online step every
-#: 2000 steps (docs/experiments.md, section 27); Lift's still end at success (not yet measured otherwise).
+#: 2000 steps (docs/experiments.md, section 27), and the policy is paid the potential's level near success
+#: (``f_neg_top``, section 28); Lift's still end at success (not yet measured otherwise).
 DEFAULT_RUN: dict[str, dict[str, Any]] = {
     "pointlift": {
         "update_every": 50,
@@ -70,7 +72,7 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "eval_every": 1000,
         "eval_episodes": 20,
         "terminate_on_success": False,
-        "reward": "f_neg_level",
+        "reward": "f_neg_top",
         "online_every": 2000,
     },
     "lift": {
@@ -180,7 +182,9 @@ class RunConfig:
     ``log σ`` (monotone, never positive), so that the ``g`` part never pays the policy for staying near
     the demos' states instead of ending the episode at success; or ``f_neg_level``: ``f_neg`` plus
     ``level_weight·h(s')`` (a trainer setting), which pays staying at a high potential in episodes that run
-    the whole horizon (docs/method.md, section 2). Default: the env's (PointLift ``f_neg_level``, Lift
+    the whole horizon; or ``f_neg_top``: the level paid only above a threshold near success (trainer
+    setting ``level_from``), so that hovering at intermediate progress earns none (docs/method.md,
+    section 2). Default: the env's (PointLift ``f_neg_top``, Lift
     ``f_neg``)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: none)."""

@@ -248,9 +248,9 @@ def test_pointlift_runs_whole_episodes_by_default_and_held_states_follow_the_ter
         env: (run.terminate_on_success, run.hold_success, run.reward)
         for env, run in ((env, RunConfig(env=env).resolved()) for env in ("pointlift", "lift"))
     }
-    assert regimes == {"pointlift": (False, True, "f_neg_level"), "lift": (True, False, "f_neg")}
+    assert regimes == {"pointlift": (False, True, "f_neg_top"), "lift": (True, False, "f_neg")}
     ends = RunConfig(env="pointlift", terminate_on_success=True).resolved()
-    assert ends.terminate_on_success and not ends.hold_success and ends.reward == "f_neg_level"
+    assert ends.terminate_on_success and not ends.hold_success and ends.reward == "f_neg_top"
     assert RunConfig(env="lift", terminate_on_success=False).resolved().hold_success
     assert not RunConfig(env="pointlift", hold_success=False).resolved().hold_success
 
