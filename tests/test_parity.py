@@ -346,7 +346,9 @@ def test_policy_rewards_match_in_every_backend_snapshot_and_file(kind, tmp_path)
         "g": g,
         "f_neg": log_sigmoid + potential_part,
         "f_neg_level": log_sigmoid + potential_part + twin.config.level_weight * h_next,
-        "f_neg_top": log_sigmoid + potential_part + twin.config.level_weight * np.maximum(h_next - threshold, 0),
+        "f_neg_top": log_sigmoid
+        + potential_part
+        + twin.config.level_weight * np.maximum(h_next - threshold, 0),
     }[kind]
     twin.save(tmp_path / "torch.safetensors")
     sources = {
