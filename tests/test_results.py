@@ -32,6 +32,7 @@ GRIDS = {
     "pointlift_online_decay": ("phirl", "airl"),
     "pointlift_whole": ("phirl", "airl"),
     "pointlift_whole_mh10": ("phirl", "airl"),
+    "pointlift_top": ("phirl", "airl"),
 }
 #: Set per machine: the data files.
 NOT_COMPARED = {"dataset", "annotations"}
