@@ -33,6 +33,7 @@ GRIDS = {
     "pointlift_whole": ("phirl", "airl"),
     "pointlift_whole_mh10": ("phirl", "airl"),
     "pointlift_top": ("phirl", "airl"),
+    "pointlift_top_mh10": ("phirl", "airl"),
 }
 #: Set per machine: the data files.
 NOT_COMPARED = {"dataset", "annotations"}
