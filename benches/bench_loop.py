@@ -31,11 +31,12 @@ import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import phirl_gym  # noqa: F401  (registers the environments)
 from phirl_gym import AnnotatedDemo, Trainer, TrainerConfig
 from phirl_gym.callbacks import ExpertData, PHIRLReplayBuffer, PPOPHIRLCallback, SACPHIRLCallback
+from phirl_gym.overlap import TrainWhileStepping
 from phirl_gym.wrappers import PHIRLVecReward
 
 ENV = "phirl_gym/Lift-v0"
@@ -52,17 +53,25 @@ def synthetic_expert(obs_dim: int, rng: np.random.Generator) -> tuple[ExpertData
 
 
 class PhirlClock:
-    """CPU seconds spent in PHIRL's own code while patched in (``with PhirlClock() as clock``)."""
+    """Seconds spent in PHIRL's own code while patched in (``with PhirlClock() as clock``).
 
-    #: (class, method, what it wraps): the wrapped SB3 call's time is not PHIRL's.
+    ``clock`` is CPU time by default.
+    """
+
+    #: (class, method, the SB3 calls it wraps): the wrapped calls' time is not PHIRL's.
     OUTER = (
-        (PHIRLVecReward, "step_wait", (DummyVecEnv, "step_wait")),
-        (PHIRLReplayBuffer, "_get_samples", (ReplayBuffer, "_get_samples")),
-        (SACPHIRLCallback, "_on_step", None),
-        (PPOPHIRLCallback, "_on_rollout_end", None),
+        (
+            PHIRLVecReward,
+            "step_wait",
+            ((DummyVecEnv, "step_wait"), (SubprocVecEnv, "step_wait"), (TrainWhileStepping, "step_wait")),
+        ),
+        (PHIRLReplayBuffer, "_get_samples", ((ReplayBuffer, "_get_samples"),)),
+        (SACPHIRLCallback, "_on_step", ()),
+        (PPOPHIRLCallback, "_on_rollout_end", ()),
     )
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], float] = time.process_time) -> None:
+        self.clock = clock
         self.seconds = 0.0
         self._stack = contextlib.ExitStack()
         self._depth = 0
@@ -71,21 +80,21 @@ class PhirlClock:
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             if sign < 0 and self._depth == 0:  # an SB3 call outside PHIRL's code: not ours to count
                 return method(*args, **kwargs)
-            self._depth += sign > 0
-            start = time.process_time()
+            depth = self._depth
+            self._depth = depth + 1 if sign > 0 else 0  # inside an SB3 call, PHIRL's code counts afresh
+            start = self.clock()
             try:
                 return method(*args, **kwargs)
             finally:
-                self.seconds += sign * (time.process_time() - start)
-                self._depth -= sign > 0
+                self.seconds += sign * (self.clock() - start)
+                self._depth = depth
 
         return wrapper
 
     def __enter__(self) -> PhirlClock:
         for cls, name, inner in self.OUTER:
             self._stack.enter_context(mock.patch.object(cls, name, self._timed(getattr(cls, name), 1.0)))
-            if inner is not None:
-                inner_cls, inner_name = inner
+            for inner_cls, inner_name in inner:
                 timed = self._timed(getattr(inner_cls, inner_name), -1.0)
                 self._stack.enter_context(mock.patch.object(inner_cls, inner_name, timed))
         return self

@@ -36,6 +36,9 @@ def evaluate_policy(
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes; success = ``info["is_success"]`` at any step.
 
+    ``success_at_end`` is ``info["is_success"]`` at the episode's last step (on Lift: the cube is still
+    lifted then).
+
     Args:
         policy: Anything with SB3's ``predict(obs, deterministic=True)``.
         env: The environment (its own horizon truncates episodes unless ``horizon`` is given), or several
@@ -53,6 +56,7 @@ def evaluate_policy(
     envs = list(env) if batched else [env]
     rewards = np.zeros(episodes)
     successes = np.zeros(episodes, dtype=bool)
+    at_end = np.zeros(episodes, dtype=bool)
     lengths = np.zeros(episodes, dtype=int)
     observations = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
     for first in range(0, episodes, len(envs)):
@@ -68,7 +72,8 @@ def evaluate_policy(
                 episode = wave[i]
                 observations[i], reward, terminated, truncated, info = envs[i].step(action)
                 rewards[episode] += float(info.get("env_reward", reward))
-                successes[episode] |= bool(info.get("is_success", False))
+                at_end[episode] = bool(info.get("is_success", False))
+                successes[episode] |= at_end[episode]
                 lengths[episode] += 1
                 if terminated or truncated or (horizon is not None and lengths[episode] >= horizon):
                     observations[i] = envs[i].reset()[0]
@@ -80,10 +85,13 @@ def evaluate_policy(
         "seed": seed,
         "success_count": int(successes.sum()),
         "success_rate": float(successes.mean()),
+        "success_at_end_count": int(at_end.sum()),
+        "success_at_end_rate": float(at_end.mean()),
         "env_reward_mean": float(rewards.mean()),
         "env_reward_std": float(np.std(rewards, ddof=1)) if episodes > 1 else 0.0,
         "episode_env_rewards": rewards.tolist(),
         "episode_successes": successes.tolist(),
+        "episode_successes_at_end": at_end.tolist(),
         "episode_lengths": lengths.tolist(),
     }
 

@@ -31,6 +31,9 @@ class PHIRLReplayBuffer(ReplayBuffer):
         """Compute ``f`` as if no transition were terminal (``RunConfig.keep_terminal_potential``)."""
         self.expert_rows = 0
         """Rows at the start of the buffer that hold demonstrations (until it wraps)."""
+        self.demo_fraction = 0.0
+        """Share of each sampled batch drawn from the demonstration rows (``RunConfig.demo_batch_fraction``,
+        as RLPD's symmetric sampling); the rest from the policy's. 0: uniform over every row."""
 
     def add_expert(self, expert: ExpertData) -> int:
         """Write demonstration transitions at the start of the (empty) buffer; returns the rows used.
@@ -72,6 +75,20 @@ class PHIRLReplayBuffer(ReplayBuffer):
         actions = self.actions[steps].reshape(-1, self.action_dim)
         terminated = (self.dones[steps] * (1 - self.timeouts[steps])).reshape(-1)
         return obs, next_obs, actions, terminated * (not self.keep_terminal_potential)
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        """A batch: ``demo_fraction`` of it from the demo rows while they are intact, else uniform."""
+        policy_rows = self.n_policy_rows()
+        if self.demo_fraction <= 0.0 or self.full or self.expert_rows == 0 or policy_rows == 0:
+            return super().sample(batch_size, env)
+        demos = round(self.demo_fraction * batch_size)
+        inds = np.concatenate(
+            [
+                np.random.randint(0, self.expert_rows, size=demos),
+                np.random.randint(self.expert_rows, self.pos, size=batch_size - demos),
+            ]
+        )
+        return self._get_samples(inds, env)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         samples = super()._get_samples(batch_inds, env)

@@ -48,7 +48,7 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "level_weight": 0.25,
     },
     "lift": {
-        "hidden": (256, 256),
+        "hidden": (64, 64),
         "disc_lr": 3e-4,
         "shape_lr": 1e-3,
         "disc_batch_size": 256,
@@ -74,15 +74,23 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "terminate_on_success": False,
         "reward": "f_neg_top",
         "online_every": 2000,
+        "n_envs": 1,
+        "subproc_envs": False,
+        "overlap_updates": False,
+        "updates_per_step": 1.0,
     },
     "lift": {
         "update_every": 100,
-        "policy_window": 5000,
+        "policy_window": 2500,
         "eval_every": 25_000,
         "eval_episodes": 10,
         "terminate_on_success": True,
         "reward": "f_neg",
         "online_every": 0,
+        "n_envs": 2,
+        "subproc_envs": True,
+        "overlap_updates": True,
+        "updates_per_step": 0.5,
     },
 }
 #: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
@@ -103,6 +111,9 @@ DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
     ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
 }
 
+#: Adam steps of the BC baseline (``method = "bc"``) when ``bc_steps`` does not say: on Lift PH the clone's
+#: mean squared error has levelled off by then (docs/experiments.md, section 29).
+BC_STEPS = 10_000
 #: The discriminator's ``log π`` term (RunConfig.disc_log_pi).
 LOG_PI_MODES = ("policy", "alpha", "none")
 #: Loop settings that must be whole numbers of at least this much.
@@ -117,12 +128,13 @@ _LOWEST = {
     "online_rollouts": 1,
     "shape_warmup": 0,
     "checkpoint_every": 0,
+    "bc_steps": 0,
     "torch_threads": 1,
 }
 #: The allowed values of the RunConfig fields that take one of a few.
 CHOICES: dict[str, tuple[str, ...]] = {
     "env": tuple(ENV_IDS),
-    "method": ("phirl", "airl"),
+    "method": ("phirl", "airl", "bc"),
     "algo": ("sac", "ppo"),
     "reward": REWARD_KINDS,
     "disc_log_pi": LOG_PI_MODES,
@@ -144,15 +156,30 @@ class RunConfig:
     annotations: str = ""
     """Progress annotations (project JSON file or the authors' folder); unused by AIRL."""
     method: str = "phirl"
-    """``phirl`` or ``airl`` (the same run with every shaping weight 0)."""
+    """``phirl``, ``airl`` (the same run with every shaping weight 0) or ``bc`` (behaviour cloning of the
+    demos into SAC's actor for ``bc_steps`` Adam steps, default :data:`BC_STEPS`, and no RL: the baseline
+    a user tries first)."""
     algo: str = "sac"
     """``sac`` or ``ppo``."""
     timesteps: int = 30_000
     """Env steps to train for."""
     seed: int = 0
     """Seeds the policy, the environments, the trainer and the callback."""
-    n_envs: int = 1
-    """Parallel environments (in one process)."""
+    n_envs: int | None = None
+    """Training environments stepped together (default: the env's, PointLift 1, Lift 2)."""
+    subproc_envs: bool | None = None
+    """Step each training environment in its own process (SB3's ``SubprocVecEnv``), so that ``n_envs``
+    of them step in parallel on as many cores; otherwise all in this process. Default: the env's
+    (PointLift no, Lift yes)."""
+    updates_per_step: float | None = None
+    """SAC: gradient steps per env step (the update-to-data ratio; default: the env's, PointLift 1, Lift
+    0.5). With ``n_envs`` environments SB3
+    steps them together, so ``updates_per_step * n_envs`` gradient steps follow each joint step (or one
+    every ``1 / (updates_per_step * n_envs)`` joint steps); either must be a whole number."""
+    overlap_updates: bool | None = None
+    """SAC with ``subproc_envs``: run the gradient steps while the envs step, instead of after
+    (:mod:`phirl_gym.overlap`; the updates then see the replay buffer one joint step behind). Default: the
+    env's (PointLift no, Lift yes; PPO never)."""
     horizon: int | None = None
     """Episode length (default: the env's own, 300 for Lift, 50 for PointLift)."""
     filter_key: str | None = None
@@ -175,6 +202,16 @@ class RunConfig:
     expert_in_replay: bool = True
     """SAC: put the demonstration transitions into the replay buffer too (as in DAC); their rewards are
     computed at sample time like every other transition."""
+    demo_batch_fraction: float = 0.0
+    """SAC with ``expert_in_replay``: share of every SAC batch drawn from the demonstration rows (RLPD's
+    symmetric sampling is 0.5); 0: uniform over all rows, where demos are a share that shrinks as the
+    buffer fills."""
+    bc_steps: int = 0
+    """SAC: before training, fit the actor's deterministic action to the demos' (mean squared error) for
+    this many Adam steps (:func:`phirl_gym.bc.clone`): a BC-initialised actor. 0: none."""
+    bc_weight: float = 0.0
+    """SAC: add this times the actor's mean squared error on a demo batch to every actor update
+    (:class:`phirl_gym.bc.BCTerm`, as TD3+BC); 0: none."""
     normalize_reward: bool = True
     """PPO: divide relabelled rewards by their running std."""
     reward: str | None = None
@@ -251,8 +288,12 @@ class RunConfig:
         loop = {name: value for name, value in DEFAULT_RUN[self.env].items() if getattr(self, name) is None}
         if self.hold_success is None:  # held states only where episodes run on past success
             loop["hold_success"] = not loop.get("terminate_on_success", self.terminate_on_success)
-        if self.method == "airl":  # nothing to annotate for: one grid can set the step for every method
+        if self.method != "phirl":  # nothing to annotate for: one grid can set the step for every method
             loop["online_every"] = 0
+        if self.method == "bc" and not self.bc_steps:
+            loop["bc_steps"] = BC_STEPS
+        if self.algo == "ppo" and self.overlap_updates is None:
+            loop["overlap_updates"] = False
         return dataclasses.replace(
             self,
             **loop,
@@ -295,8 +336,14 @@ class RunConfig:
         rate = self.policy_reward_rate
         if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0.0 < rate <= 1.0:
             raise ConfigError(f"policy_reward_rate must be a number in (0, 1], got {rate!r}")
+        for name in ("bc_weight", "demo_batch_fraction"):
+            value = getattr(self, name)
+            top = 1.0 if name == "demo_batch_fraction" else math.inf
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= top:
+                raise ConfigError(f"{name} must be a number in [0, {top:g}], got {value!r}")
         if self.disc_log_pi_floor is not None and not math.isfinite(self.disc_log_pi_floor):
             raise ConfigError(f"disc_log_pi_floor must be a finite number, got {self.disc_log_pi_floor!r}")
+        self._check_updates(resolved)
         if not self.dataset:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:
@@ -305,9 +352,48 @@ class RunConfig:
             raise ConfigError(
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
-        if self.method == "airl" and self.shape_warmup:
-            raise ConfigError("shape_warmup: the warm-up fits PHIRL's progress shaping; AIRL has none")
+        if self.method == "bc" and self.algo != "sac":
+            raise ConfigError("method bc: clones the demos into SAC's actor; set algo sac")
+        if self.method != "phirl" and self.shape_warmup:
+            raise ConfigError(
+                f"shape_warmup: the warm-up fits PHIRL's progress shaping; {self.method} has none"
+            )
         self._check_online_demos()
+
+    def sac_schedule(self) -> tuple[int, int]:
+        """SAC's ``(train_freq, gradient_steps)`` for ``updates_per_step`` (of the resolved config).
+
+        ``train_freq`` is joint env steps between updates, ``gradient_steps`` the steps of each.
+
+        Raises:
+            ConfigError: ``updates_per_step`` is not positive, or neither it times ``n_envs`` nor the
+                inverse of that is a whole number.
+        """
+        rate = self.updates_per_step
+        if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0.0 < rate < math.inf:
+            raise ConfigError(f"updates_per_step must be a positive number, got {rate!r}")
+        per_joint_step = rate * (self.n_envs or 1)
+        if per_joint_step >= 1 and math.isclose(per_joint_step, round(per_joint_step)):
+            return 1, round(per_joint_step)
+        if per_joint_step < 1 and math.isclose(1 / per_joint_step, round(1 / per_joint_step)):
+            return round(1 / per_joint_step), 1
+        raise ConfigError(
+            f"updates_per_step: {rate} with n_envs {self.n_envs} gives {per_joint_step:g} gradient steps per "
+            "joint env step; it or its inverse must be a whole number"
+        )
+
+    def _check_updates(self, resolved: RunConfig) -> None:
+        resolved.sac_schedule()
+        for name in ("bc_steps", "bc_weight", "demo_batch_fraction"):
+            if getattr(resolved, name) and resolved.algo != "sac":
+                raise ConfigError(f"{name}: only SAC's actor and replay buffer take demos this way")
+        if resolved.demo_batch_fraction and not resolved.expert_in_replay:
+            raise ConfigError("demo_batch_fraction: needs the demos in the replay buffer (expert_in_replay)")
+        if resolved.overlap_updates and not (resolved.algo == "sac" and resolved.subproc_envs):
+            raise ConfigError("overlap_updates: needs algo sac with subproc_envs")
+        for name in ("train_freq", "gradient_steps"):
+            if name in resolved.algo_kwargs:
+                raise ConfigError(f"algo_kwargs.{name}: set updates_per_step instead")
 
     def _check_online_demos(self) -> None:
         pairs = self.online_demos
@@ -324,8 +410,10 @@ class RunConfig:
                 )
             if list(pair) in [list(other) for other in pairs[:i]]:
                 raise ConfigError(f"online_demos[{i}]: {list(pair)} is listed twice")
-        if self.method == "airl" and pairs:
-            raise ConfigError("online_demos: labelled rollouts feed PHIRL's progress shaping; AIRL has none")
+        if self.method != "phirl" and pairs:
+            raise ConfigError(
+                f"online_demos: labelled rollouts feed PHIRL's progress shaping; {self.method} has none"
+            )
 
     def _check_choices(self) -> None:
         for name, allowed in CHOICES.items():
@@ -377,4 +465,12 @@ def _plain(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-__all__ = ["CHOICES", "DEFAULT_ALGO", "DEFAULT_RUN", "DEFAULT_TRAINER", "LOG_PI_MODES", "RunConfig"]
+__all__ = [
+    "BC_STEPS",
+    "CHOICES",
+    "DEFAULT_ALGO",
+    "DEFAULT_RUN",
+    "DEFAULT_TRAINER",
+    "LOG_PI_MODES",
+    "RunConfig",
+]

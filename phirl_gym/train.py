@@ -15,8 +15,10 @@ demos whenever a run is built, fresh or resumed: the checkpoint does not hold th
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import os
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,17 +31,26 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from phirl_gym import Trainer
+from phirl_gym import Trainer, bc
 from phirl_gym._core import AnnotatedDemo
 from phirl_gym.callbacks import PHIRLCallback, PPOPHIRLCallback, SACPHIRLCallback
 from phirl_gym.checkpoints import Checkpoint, Stateful, has_checkpoint, load_checkpoint
 from phirl_gym.data import write_atomic
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError, DatasetError
+from phirl_gym.evaluate import evaluate_policy
 from phirl_gym.expert import Demonstrations, ExpertData, load_demonstrations
-from phirl_gym.periodic import CheckpointCallback, EvalCurveCallback, OnlineAnnotationCallback, write_csv
+from phirl_gym.overlap import TrainWhileStepping
+from phirl_gym.periodic import (
+    EVAL_SEED_OFFSET,
+    CheckpointCallback,
+    EvalCurveCallback,
+    OnlineAnnotationCallback,
+    make_eval_env,
+    write_csv,
+)
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config
@@ -71,22 +82,40 @@ def resolve(config: RunConfig) -> RunConfig:
     return resolved
 
 
+def _training_env(env_id: str, **kwargs: Any) -> gym.Env:
+    """One training env (a module-level function, so that a subprocess env can unpickle it)."""
+    return gym.make(env_id, **kwargs)
+
+
 def make_env(config: RunConfig) -> VecEnv:
-    """The vectorised training env (not yet wrapped with the learned reward)."""
+    """The vectorised training env (not yet wrapped with the learned reward).
+
+    With ``subproc_envs`` each env steps in its own process.
+    """
     return make_vec_env(
-        ENV_IDS[config.env],
+        functools.partial(_training_env, ENV_IDS[config.env]),
         n_envs=config.n_envs,
         seed=config.seed,
         env_kwargs=config.env_kwargs(),
         wrapper_class=EndAtSuccess if config.terminate_on_success else None,
+        vec_env_cls=SubprocVecEnv if config.subproc_envs else DummyVecEnv,
     )
 
 
 def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
     """A fresh SB3 model with the resolved config's algorithm settings."""
     if config.algo == "sac":
+        train_freq, gradient_steps = config.sac_schedule()
+        if config.overlap_updates:
+            gradient_steps = 0  # TrainWhileStepping runs them
         return SAC(
-            "MlpPolicy", env, seed=config.seed, replay_buffer_class=PHIRLReplayBuffer, **config.algo_kwargs
+            "MlpPolicy",
+            env,
+            seed=config.seed,
+            replay_buffer_class=PHIRLReplayBuffer,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            **config.algo_kwargs,
         )
     return PPO("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
 
@@ -177,7 +206,9 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     if checkpoint is None and config.shape_warmup > 0:
         trainer.warm_up(config.shape_warmup)
     keep = config.keep_terminal_potential
-    env = PHIRLVecReward(make_env(config), trainer, reward=config.reward, keep_terminal_potential=keep)
+    overlap = TrainWhileStepping(make_env(config)) if config.overlap_updates else None
+    venv = make_env(config) if overlap is None else overlap
+    env = PHIRLVecReward(venv, trainer, reward=config.reward, keep_terminal_potential=keep)
     phirl = make_phirl_callback(config, trainer, demos.expert)
     evals = EvalCurveCallback(
         config, run_dir, on_eval=lambda: write_csv(run_dir / "metrics.csv", phirl.history)
@@ -189,9 +220,18 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         model = make_model(config, env)
         if config.algo == "sac" and config.expert_in_replay:
             model.replay_buffer.add_expert(demos.expert)
+        if config.bc_steps > 0:
+            bc.clone(model, demos.expert, config.bc_steps, seed=config.seed)  # type: ignore[arg-type]
     else:
         model = checkpoint.load_model(SAC if config.algo == "sac" else PPO, env)
+    if config.algo == "sac":
+        model.replay_buffer.demo_fraction = config.demo_batch_fraction  # type: ignore[union-attr]
+        if config.bc_weight > 0:
+            stateful["bc"] = bc.BCTerm(model, demos.expert, config.bc_weight, seed=config.seed)  # type: ignore[arg-type]
+    if checkpoint is not None:
         checkpoint.restore(model, env, stateful)
+    if overlap is not None:
+        overlap.attach(model, *config.sac_schedule())  # type: ignore[arg-type]
     return Run(config, trainer, env, model, phirl, evals, stateful)
 
 
@@ -199,7 +239,7 @@ def _learn(
     run: Run, run_dir: Path, progress: Mode, report: Callable[[int, float | None], None] | None
 ) -> None:
     config = run.config
-    callbacks: list[BaseCallback] = list(run.stateful.values())  # type: ignore[arg-type]
+    callbacks = [part for part in run.stateful.values() if isinstance(part, BaseCallback)]
     # after the evaluations, so that the last status line shows the final one
     callbacks.append(ProgressCallback(config.timesteps, run.phirl, progress, report, lambda: run.evals.last))
     if config.checkpoint_every > 0:
@@ -219,6 +259,27 @@ def _write_outputs(run: Run, run_dir: Path) -> None:
     run.model.save(buffer)
     write_atomic(run_dir / "policy.zip", buffer.getvalue())
     write_csv(run_dir / "metrics.csv", run.phirl.history)
+
+
+def _train_bc(config: RunConfig, run_dir: Path) -> None:
+    """The BC baseline: clone the demos into a fresh SAC actor, evaluate it once, save it as the policy."""
+    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, None, config.filter_key)
+    env = make_eval_env(config)
+    model = SAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
+    start = time.perf_counter()
+    bc.clone(model, demos.expert, config.bc_steps, seed=config.seed)
+    result = evaluate_policy(model, env, config.eval_episodes, seed=config.seed + EVAL_SEED_OFFSET)
+    env.close()
+    row = {
+        "timesteps": 0,
+        "success_rate": result["success_rate"],
+        "env_reward_mean": result["env_reward_mean"],
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    write_csv(run_dir / EvalCurveCallback.FILE, [row], EvalCurveCallback.COLUMNS)
+    buffer = io.BytesIO()
+    model.save(buffer)
+    write_atomic(run_dir / "policy.zip", buffer.getvalue())
 
 
 def train(
@@ -253,6 +314,9 @@ def train(
     torch.set_num_threads(config.torch_threads)
     run_dir = Path(out)
     config, added_online_demos = _open_run_dir(run_dir, config, resume)
+    if config.method == "bc":
+        _train_bc(config, run_dir)
+        return run_dir
     run = _build(config, run_dir, load_checkpoint(run_dir) if resume else None)
     if added_online_demos:  # once they have loaded: a later plain --resume keeps them
         write_atomic(run_dir / CONFIG_FILE, config.to_json())

@@ -87,3 +87,15 @@ def test_kept_terminal_potential_treats_no_transition_as_terminal():
     kept = buffer._get_samples(np.array([1])).rewards.numpy().ravel()
     np.testing.assert_allclose(kept, trainer.shaped(obs, obs * 2, np.zeros(1)), rtol=1e-6)
     assert not np.allclose(kept, zeroed)  # the potential of the terminal state is in the kept reward
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.5])
+def test_a_demo_fraction_draws_that_share_of_every_batch_from_the_demonstrations(fraction):
+    env, _, expert = setup(n_expert=300)
+    model = SAC("MlpPolicy", env, replay_buffer_class=PHIRLReplayBuffer, learning_starts=10, seed=0)
+    buffer = model.replay_buffer
+    buffer.add_expert(expert)
+    buffer.demo_fraction = fraction
+    model.learn(100)  # 100 policy rows against 300 demo rows
+    demos = np.isin(buffer.sample(1000).observations[:, 0].numpy(), expert.obs[:, 0]).mean()
+    assert demos == pytest.approx(0.5 if fraction else 0.75, abs=0.05)

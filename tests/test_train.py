@@ -333,3 +333,36 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
     config = tiny_run((failed, tiny_data[1]), timesteps=100, eval_every=0, **TOP_LEVEL)
     with pytest.raises(DatasetError, match=r"failed\.hdf5.*no demo is successful"):
         train(config, tmp_path / "r", progress=False)
+
+
+@pytest.mark.parametrize(
+    ("fields", "word"),
+    [
+        ({"updates_per_step": 0}, "updates_per_step"),
+        ({"updates_per_step": 0.3}, "updates_per_step"),
+        ({"algo_kwargs": {"gradient_steps": 4}}, "algo_kwargs.gradient_steps"),
+        ({"overlap_updates": True}, "overlap_updates"),
+        ({"env": "lift", "algo": "ppo", "overlap_updates": True}, "overlap_updates"),
+        ({"bc_steps": -1}, "bc_steps"),
+        ({"bc_weight": -0.5}, "bc_weight"),
+        ({"demo_batch_fraction": 1.5}, "demo_batch_fraction"),
+        ({"algo": "ppo", "bc_weight": 1.0}, "bc_weight"),
+        ({"expert_in_replay": False, "demo_batch_fraction": 0.5}, "demo_batch_fraction"),
+    ],
+)
+def test_invalid_throughput_and_demo_settings_are_refused_by_name(fields, word):
+    with pytest.raises(ConfigError, match=word):
+        config(**fields).validate()
+
+
+@pytest.mark.parametrize(
+    ("n_envs", "rate", "schedule"), [(1, 1.0, (1, 1)), (2, 0.5, (1, 1)), (2, 1.0, (1, 2)), (1, 0.25, (4, 1))]
+)
+def test_the_update_to_data_ratio_becomes_sac_s_schedule(n_envs, rate, schedule):
+    assert config(n_envs=n_envs, updates_per_step=rate).resolved().sac_schedule() == schedule
+
+
+def test_lift_steps_two_envs_in_their_own_processes_and_trains_while_they_step():
+    run = config(env="lift").resolved()
+    assert (run.n_envs, run.subproc_envs, run.overlap_updates, run.updates_per_step) == (2, True, True, 0.5)
+    assert config(env="lift", algo="ppo").resolved().overlap_updates is False

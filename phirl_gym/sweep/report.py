@@ -59,6 +59,7 @@ def _seed_stats(result: dict[str, Any]) -> dict[str, Any]:
         "final_success": result["final"]["success_rate"],
         "successes": result["final"]["success_count"],
         "episodes": result["final"]["episodes"],
+        "success_at_end": result["final"].get("success_at_end_rate"),
         "env_reward": result["final"]["env_reward_mean"],
         "best_of_run": float(success.max()) if len(success) else None,
         "stable": bool(len(last_third) and last_third.min() >= SOLVED),
@@ -85,6 +86,7 @@ def _group(seeds: list[dict[str, Any]], failed: int) -> dict[str, Any]:
         "final_success_sd": sd,
         "successes": sum(s["successes"] for s in seeds),
         "episodes": sum(s["episodes"] for s in seeds),
+        "success_at_end": _mean([s["success_at_end"] for s in seeds]),
         "env_reward": _mean([s["env_reward"] for s in seeds]),
         "stable_seeds": sum(s["stable"] for s in seeds),
         "steps_to_solved": _mean(reached),
@@ -104,7 +106,22 @@ def _pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     elif len(fa) >= 2 and len(fb) >= 2:
         welch_p = 1.0 if np.mean(fa) == np.mean(fb) else 0.0  # no spread on either side: a sure difference
     _, success_p = two_proportion_test(a["successes"], a["episodes"], b["successes"], b["episodes"])
-    return {"difference": float(np.mean(fa) - np.mean(fb)), "welch_p": welch_p, "success_p": success_p}
+    return {
+        "difference": float(np.mean(fa) - np.mean(fb)),
+        "welch_p": welch_p,
+        "welch_p_episodes": _welch_over_episodes(a, b),
+        "success_p": success_p,
+    }
+
+
+def _welch_over_episodes(a: dict[str, Any], b: dict[str, Any]) -> float | None:
+    """Welch's t-test on the two groups' per-episode successes (0 or 1), every seed's episodes pooled."""
+    sa, sb = (np.repeat([1.0, 0.0], [g["successes"], g["episodes"] - g["successes"]]) for g in (a, b))
+    if len(sa) < 2 or len(sb) < 2:
+        return None
+    if np.ptp(sa) == 0 and np.ptp(sb) == 0:
+        return 1.0 if sa[0] == sb[0] else 0.0
+    return float(stats.ttest_ind(sa, sb, equal_var=False).pvalue)
 
 
 def collect_results(grid: Grid, root: Path) -> dict[str, Any]:
@@ -139,9 +156,10 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
 
 def _table(groups: dict[str, Any]) -> list[str]:
     lines = [
-        "| group | seeds | **final success** (95% CI) | env reward | stable seeds | steps to 80% | held | "
-        "segment ρ (labels / oracle) | potential ρ (labels / oracle) | S>F | best-of-run (eval max) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| group | seeds | **final success** (95% CI) | success at end | env reward | stable seeds | "
+        "steps to 80% | held | segment ρ (labels / oracle) | potential ρ (labels / oracle) | S>F | "
+        "best-of-run (eval max) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, g in groups.items():
         seeds = f"{g['seeds']}" + (f" (+{g['failed']} failed)" if g["failed"] else "")
@@ -150,7 +168,8 @@ def _table(groups: dict[str, Any]) -> list[str]:
         )
         lines.append(
             f"| {name} | {seeds} | **{_fmt(g['final_success'])}** ± {g['final_success_ci95']:.2f} | "
-            f"{_fmt(g['env_reward'], '.1f')} | {g['stable_seeds']}/{g['seeds']} | {steps} | "
+            f"{_fmt(g['success_at_end'])} | {_fmt(g['env_reward'], '.1f')} | "
+            f"{g['stable_seeds']}/{g['seeds']} | {steps} | "
             f"{_fmt(g['held_after_solved'])} | "
             f"{_fmt(g['segment_rho'])} / {_fmt(g['segment_rho_oracle'])} | "
             f"{_fmt(g['potential_rho'])} / {_fmt(g['potential_rho_oracle'])} | "
@@ -165,7 +184,8 @@ def _markdown(grid: Grid, results: dict[str, Any]) -> str:
         "# Sweep report",
         "",
         f"env {grid.env}, {grid.timesteps} env steps per run, seeds {grid.seeds}; the final policy of each "
-        f"run is evaluated on {grid.episodes} deterministic episodes. Stable: every evaluation in the last "
+        f"run is evaluated on {grid.episodes} deterministic episodes: success at any step, and at the "
+        "episode's last step (at end). Stable: every evaluation in the last "
         f"third of training reached {SOLVED}. Held: mean success of the evaluations from the first one at "
         f"{SOLVED} on (1: never dropped again). Segment ρ, potential ρ and S>F (successful demos out-earning "
         "failed ones) are measured on a held-out dataset, ρ against its annotators' labels and against the "
@@ -176,11 +196,15 @@ def _markdown(grid: Grid, results: dict[str, Any]) -> str:
         "",
     ]
     if results["pairs"]:
-        lines += ["| PHIRL vs AIRL | difference in final success | Welch p (seeds) | two-proportion p |"]
-        lines += ["|---|---|---|---|"]
+        lines += [
+            "| PHIRL vs AIRL | difference in final success | Welch p (seeds) | Welch p (episodes) | "
+            "two-proportion p |",
+            "|---|---|---|---|---|",
+        ]
         for name, p in results["pairs"].items():
             lines.append(
-                f"| {name} | {p['difference']:+.2f} | {_fmt(p['welch_p'], '.3g')} | {p['success_p']:.3g} |"
+                f"| {name} | {p['difference']:+.2f} | {_fmt(p['welch_p'], '.3g')} | "
+                f"{_fmt(p.get('welch_p_episodes'), '.3g')} | {p['success_p']:.3g} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -222,7 +246,8 @@ def _reward_plots(grid: Grid, root: Path) -> list[str]:
         nets = {}
         for cell in grid.cells():
             run = root / cell.path
-            if cell.dataset == name and cell.method.upper() not in nets and (run / CELL_FILE).exists():
+            has_net = (run / CELL_FILE).exists() and (run / REWARD_FILE).exists()  # BC learns no reward
+            if cell.dataset == name and cell.method.upper() not in nets and has_net:
                 nets[cell.method.upper()] = RewardNet.load(run / REWARD_FILE)
         if not nets or not f.get("heldout_dataset"):
             continue

@@ -91,6 +91,7 @@ def run_cell(config: dict[str, Any], run_dir: str, episodes: int, files: Files) 
     from phirl_gym.alignment import run_alignment
     from phirl_gym.checkpoints import has_checkpoint
     from phirl_gym.evaluate import evaluate_run
+    from phirl_gym.run_files import REWARD_FILE
     from phirl_gym.settings import RunConfig
     from phirl_gym.train import train
 
@@ -99,11 +100,14 @@ def run_cell(config: dict[str, Any], run_dir: str, episodes: int, files: Files) 
     evaluation = evaluate_run(run, episodes=episodes, seed=0)
     curve = np.genfromtxt(run / "eval_curve.csv", delimiter=",", names=True, ndmin=1)
     result = {
-        "final": {k: evaluation[k] for k in ("episodes", "success_count", "success_rate", "env_reward_mean")},
+        "final": {
+            k: evaluation[k]
+            for k in ("episodes", "success_count", "success_rate", "success_at_end_rate", "env_reward_mean")
+        },
         "curve": {"timesteps": curve["timesteps"].tolist(), "success_rate": curve["success_rate"].tolist()},
         "seconds": round(time.perf_counter() - start, 1),
     }
-    if files.heldout_dataset and files.heldout_annotations:
+    if files.heldout_dataset and files.heldout_annotations and (run / REWARD_FILE).exists():  # BC has none
         result["alignment"] = run_alignment(run, files.heldout_dataset, files.heldout_annotations)
     write_atomic(run / CELL_FILE, json.dumps(result, indent=2))
     remove_checkpoints(run)

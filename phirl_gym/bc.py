@@ -1,0 +1,96 @@
+"""Behaviour cloning of the demonstrations into SAC's actor: before training, and beside SAC's loss.
+
+- :func:`clone`: fit the actor's deterministic action ``tanh(μ(s))`` to the demos' actions (mean squared
+  error, as robomimic's BC) for a number of Adam steps. With no RL after it this is the BC baseline;
+  before SAC it is a BC-initialised actor (``RunConfig.bc_steps``).
+- :class:`BCTerm`: adds ``weight · MSE`` on a fresh demo batch to every SAC actor update
+  (``RunConfig.bc_weight``), as TD3+BC does, by accumulating its gradient just before the actor's
+  optimiser steps. SB3's own loss and schedule are untouched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import SAC
+
+from phirl_gym.expert import ExpertData
+
+
+def _bc_loss(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    mean, _, _ = model.actor.get_action_dist_params(obs)
+    return torch.mean((torch.tanh(mean) - actions) ** 2)
+
+
+class _DemoBatches:
+    """Random demo batches as tensors on the model's device."""
+
+    def __init__(self, model: SAC, expert: ExpertData, batch_size: int, seed: int) -> None:
+        device = model.device
+        self.obs = torch.as_tensor(expert.obs, device=device)
+        self.actions = torch.as_tensor(np.clip(expert.actions, -1.0, 1.0), device=device)
+        self.batch_size = min(batch_size, len(expert))
+        self.rng = np.random.default_rng(seed)
+
+    def draw(self) -> tuple[torch.Tensor, torch.Tensor]:
+        idx = torch.as_tensor(self.rng.integers(0, len(self.obs), self.batch_size))
+        return self.obs[idx], self.actions[idx]
+
+
+def clone(
+    model: SAC, expert: ExpertData, steps: int, batch_size: int = 256, lr: float = 1e-3, seed: int = 0
+) -> list[float]:
+    """Fit ``model``'s actor to the demos for ``steps`` Adam steps; returns the loss every 1000 steps.
+
+    The actor's own optimiser is left as it was (a separate Adam does the cloning).
+    """
+    batches = _DemoBatches(model, expert, batch_size, seed)
+    optimizer = torch.optim.Adam(model.actor.parameters(), lr=lr)
+    model.actor.set_training_mode(True)
+    losses = []
+    for step in range(steps):
+        loss = _bc_loss(model, *batches.draw())
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step % 1000 == 0 or step == steps - 1:
+            losses.append(loss.item())
+    model.actor.set_training_mode(False)
+    return losses
+
+
+class BCTerm:
+    """``weight · MSE`` of the actor's deterministic action on demos, added to each SAC actor update.
+
+    Installed on ``model.actor.optimizer``: its ``step`` first backpropagates the BC loss of a fresh demo
+    batch (SAC's actor loss has just been backpropagated into the same gradients), then steps.
+    """
+
+    def __init__(self, model: SAC, expert: ExpertData, weight: float, seed: int = 0) -> None:
+        self.model, self.weight = model, weight
+        self.batches = _DemoBatches(model, expert, model.batch_size, seed)
+        self.last_loss = float("nan")
+        optimizer = model.actor.optimizer
+        self._step: Callable[..., Any] = optimizer.step
+        optimizer.step = self.step  # type: ignore[method-assign]
+
+    def state(self) -> dict[str, Any]:
+        """Picklable state for checkpoints (the demo sampler's RNG)."""
+        return {"rng": self.batches.rng.bit_generator.state}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state`."""
+        self.batches.rng.bit_generator.state = state["rng"]
+
+    def step(self, *args: Any, **kwargs: Any) -> Any:
+        """Add the BC gradient, then run the optimiser's own step."""
+        loss = _bc_loss(self.model, *self.batches.draw())
+        (self.weight * loss).backward()
+        self.last_loss = loss.item()
+        return self._step(*args, **kwargs)
+
+
+__all__ = ["BCTerm", "clone"]

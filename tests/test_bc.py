@@ -1,0 +1,59 @@
+"""Behaviour cloning into SAC's actor: before training (the BC baseline, BC-init) and beside SAC's loss."""
+
+import numpy as np
+import torch
+from stable_baselines3 import SAC
+
+import phirl_gym  # noqa: F401
+from phirl_gym.bc import BCTerm, clone
+from phirl_gym.expert import ExpertData
+
+ENV = "phirl_gym/PointLift-v0"
+
+
+def demos(n=200, seed=0):
+    """A linear expert: its actions are a fixed function of the state the actor can fit."""
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-1, 1, (n, 11)).astype(np.float32)
+    actions = np.tanh(obs[:, :4] - obs[:, 4:8])
+    return ExpertData(obs, actions, obs, np.zeros(n))
+
+
+def bc_error(model, expert):
+    with torch.no_grad():
+        predicted, _ = model.predict(expert.obs, deterministic=True)
+    return float(np.mean((predicted - expert.actions) ** 2))
+
+
+def test_cloning_fits_the_actor_s_deterministic_action_to_the_demos():
+    model, expert = SAC("MlpPolicy", ENV, seed=0), demos()
+    before = bc_error(model, expert)
+    losses = clone(model, expert, steps=1500, seed=0)
+    assert bc_error(model, expert) < 0.1 * before and losses[-1] < losses[0]
+
+
+def test_the_bc_term_pulls_sac_s_actor_toward_the_demos():
+    errors = []
+    for weight in (0.0, 10.0):
+        model, expert = SAC("MlpPolicy", ENV, seed=0, learning_starts=0), demos()
+        model.learn(300)
+        term = BCTerm(model, expert, weight, seed=0)
+        model.train(gradient_steps=300, batch_size=64)
+        errors.append(bc_error(model, expert))
+        assert np.isfinite(term.last_loss)
+    assert errors[1] < 0.5 * errors[0]
+
+
+def test_the_bc_baseline_is_a_run_that_evaluates_like_any_other(tiny_data, tmp_path):
+    from phirl_gym.evaluate import evaluate_run
+    from phirl_gym.settings import BC_STEPS, RunConfig
+    from phirl_gym.train import train
+
+    data, _ = tiny_data
+    config = RunConfig(env="pointlift", dataset=str(data), method="bc", eval_episodes=4)
+    assert config.resolved().bc_steps == BC_STEPS and config.resolved().online_every == 0
+    run = train(RunConfig(**{**config.__dict__, "bc_steps": 300}), tmp_path / "bc", progress=False)
+    assert (run / "policy.zip").exists() and not (run / "reward.safetensors").exists()
+    assert (run / "eval_curve.csv").read_text().splitlines()[1].startswith("0,")
+    evaluation = evaluate_run(run, episodes=3)
+    assert evaluation["method"] == "bc" and len(evaluation["episode_successes_at_end"]) == 3
