@@ -33,7 +33,7 @@ from phirl_gym.expert import ExpertData
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.settings import LOG_PI_MODES
 from phirl_gym.trainer import Trainer
-from phirl_gym.wrappers import PHIRLVecReward, RewardSource, StepRecord, learned_reward
+from phirl_gym.wrappers import ENV_REWARD, PHIRLVecReward, RewardSource, StepRecord, learned_reward
 
 SAC_ACTION_CLIP = 1.0 - 1e-3
 
@@ -329,6 +329,10 @@ class SACPHIRLCallback(PHIRLCallback):
         return True
 
     def _round(self) -> None:
+        if self.venv.reward_kind == ENV_REWARD:  # method dense: no discriminator, only the bookkeeping
+            self._last_round_step = self.num_timesteps
+            self._log(self._bookkeeping(self.venv.pop_records()))
+            return
         obs, next_obs, actions, terminated = self.model.replay_buffer.recent_policy_transitions(
             self.policy_window
         )

@@ -18,15 +18,20 @@ from phirl_gym.errors import DatasetError
 class ExpertData:
     """Demonstration transitions as flat float32 arrays.
 
-    ``terminated`` is 0 everywhere for tasks like Lift that end only by time limit.
+    ``terminated`` is 0 everywhere for tasks like Lift that end only by time limit. ``rewards`` are the
+    dataset's own (the env's reward as recorded; zeros when not given), used only by ``method = "dense"``.
     """
 
     obs: np.ndarray
     actions: np.ndarray
     next_obs: np.ndarray
     terminated: np.ndarray
+    rewards: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        self.rewards = np.ascontiguousarray(
+            np.zeros(len(self.obs)) if self.rewards is None else self.rewards, np.float32
+        )
         self.obs = np.ascontiguousarray(self.obs, np.float32)
         self.next_obs = np.ascontiguousarray(self.next_obs, np.float32)
         self.actions = np.ascontiguousarray(self.actions, np.float32)
@@ -58,6 +63,7 @@ class ExpertData:
         obs = np.concatenate([dataset.flat_obs(d, obs_keys) for d in dataset.demos])
         next_obs = np.concatenate([dataset.flat_next_obs(d, obs_keys) for d in dataset.demos])
         actions = np.concatenate([d.actions for d in dataset.demos])
+        rewards = np.concatenate([d.rewards for d in dataset.demos])
         terminated = np.zeros(len(obs), np.float32)
         ends = np.cumsum([len(d.actions) for d in dataset.demos]) - 1
         successful = np.array([bool(d.attrs.get("success", True)) for d in dataset.demos])
@@ -71,7 +77,8 @@ class ExpertData:
             actions = np.concatenate([actions, actions[rows]])
             next_obs = np.concatenate([next_obs, next_obs[rows]])
             terminated = np.concatenate([terminated, terminated[rows]])
-        return cls(obs, actions, next_obs, terminated)
+            rewards = np.concatenate([rewards, rewards[rows]])
+        return cls(obs, actions, next_obs, terminated, rewards)
 
 
 @dataclass

@@ -11,11 +11,14 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from phirl_gym.expert import ExpertData
-from phirl_gym.wrappers import RewardSource, learned_reward
+from phirl_gym.wrappers import ENV_REWARD, RewardSource, learned_reward
 
 
 class PHIRLReplayBuffer(ReplayBuffer):
     """A replay buffer whose sampled rewards come from the live reward net, never from storage.
+
+    Under the env's own reward (``reward_kind`` ``"env"``, ``method = "dense"``) the stored rewards are
+    returned, the demos' being the dataset's.
 
     :class:`~phirl_gym.callbacks.SACPHIRLCallback` sets :attr:`reward_source` (the trainer) when training
     starts; until then the stored rewards are returned. :meth:`add_expert` writes demonstration
@@ -50,7 +53,7 @@ class PHIRLReplayBuffer(ReplayBuffer):
         self.observations[:rows] = expert.obs[:n].reshape(*shape, -1)
         self.next_observations[:rows] = expert.next_obs[:n].reshape(*shape, -1)
         self.actions[:rows] = expert.actions[:n].reshape(*shape, -1)
-        self.rewards[:rows] = 0.0
+        self.rewards[:rows] = expert.rewards[:n].reshape(shape)  # read only under the env's reward
         self.dones[:rows] = expert.terminated[:n].reshape(shape)
         self.timeouts[:rows] = 0.0
         self.pos = self.expert_rows = rows
@@ -92,7 +95,7 @@ class PHIRLReplayBuffer(ReplayBuffer):
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         samples = super()._get_samples(batch_inds, env)
-        if self.reward_source is None:
+        if self.reward_source is None or self.reward_kind == ENV_REWARD:
             return samples
         obs = samples.observations.cpu().numpy()
         next_obs = samples.next_observations.cpu().numpy()

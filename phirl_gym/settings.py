@@ -20,7 +20,7 @@ from phirl_gym._typecheck import check_types
 from phirl_gym.config import TrainerConfig
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
-from phirl_gym.wrappers import REWARD_KINDS
+from phirl_gym.wrappers import ENV_REWARD, REWARD_KINDS
 
 #: Trainer defaults per env. PointLift's run eight discriminator and eight shaping steps, both at lr
 #: 3e-4, every 50 env steps; README.md has the measurements behind them. Both envs cap the
@@ -134,9 +134,9 @@ _LOWEST = {
 #: The allowed values of the RunConfig fields that take one of a few.
 CHOICES: dict[str, tuple[str, ...]] = {
     "env": tuple(ENV_IDS),
-    "method": ("phirl", "airl", "bc"),
+    "method": ("phirl", "airl", "bc", "dense"),
     "algo": ("sac", "ppo"),
-    "reward": REWARD_KINDS,
+    "reward": (*REWARD_KINDS, ENV_REWARD),
     "disc_log_pi": LOG_PI_MODES,
 }
 
@@ -158,7 +158,8 @@ class RunConfig:
     method: str = "phirl"
     """``phirl``, ``airl`` (the same run with every shaping weight 0) or ``bc`` (behaviour cloning of the
     demos into SAC's actor for ``bc_steps`` Adam steps, default :data:`BC_STEPS`, and no RL: the baseline
-    a user tries first)."""
+    a user tries first), or ``dense`` (SAC on the env's own reward, robosuite's dense one on Lift, with the
+    demos and their recorded rewards in the replay buffer; no discriminator)."""
     algo: str = "sac"
     """``sac`` or ``ppo``."""
     timesteps: int = 30_000
@@ -221,8 +222,8 @@ class RunConfig:
     ``level_weight·h(s')`` (a trainer setting), which pays staying at a high potential in episodes that run
     the whole horizon; or ``f_neg_top``: the level paid only above a threshold near success (trainer
     setting ``level_from``), so that hovering at intermediate progress earns none (docs/method.md,
-    section 2). Default: the env's (PointLift ``f_neg_top``, Lift
-    ``f_neg``)."""
+    section 2); or ``env``, the env's own reward (method ``dense``, and only it). Default: the env's
+    (PointLift ``f_neg_top``, Lift ``f_neg``; ``env`` for method ``dense``)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: none)."""
     torch_threads: int = 1
@@ -292,6 +293,8 @@ class RunConfig:
             loop["online_every"] = 0
         if self.method == "bc" and not self.bc_steps:
             loop["bc_steps"] = BC_STEPS
+        if self.method == "dense" and self.reward is None:
+            loop["reward"] = ENV_REWARD
         if self.algo == "ppo" and self.overlap_updates is None:
             loop["overlap_updates"] = False
         return dataclasses.replace(
@@ -352,8 +355,8 @@ class RunConfig:
             raise ConfigError(
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
-        if self.method == "bc" and self.algo != "sac":
-            raise ConfigError("method bc: clones the demos into SAC's actor; set algo sac")
+        if (resolved.reward == ENV_REWARD) != (self.method == "dense"):
+            raise ConfigError(f"reward: {ENV_REWARD!r} is method dense's reward, and only its")
         if self.method != "phirl" and self.shape_warmup:
             raise ConfigError(
                 f"shape_warmup: the warm-up fits PHIRL's progress shaping; {self.method} has none"
@@ -383,6 +386,8 @@ class RunConfig:
         )
 
     def _check_updates(self, resolved: RunConfig) -> None:
+        if resolved.method in ("bc", "dense") and resolved.algo != "sac":
+            raise ConfigError(f"method {resolved.method}: a SAC baseline; set algo sac")
         resolved.sac_schedule()
         for name in ("bc_steps", "bc_weight", "demo_batch_fraction"):
             if getattr(resolved, name) and resolved.algo != "sac":

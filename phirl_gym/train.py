@@ -184,6 +184,20 @@ def _online_demos(config: RunConfig, demos: Demonstrations, **load: Any) -> list
     return annotated
 
 
+def _check_recorded_rewards(demos: Demonstrations) -> None:
+    """Method dense puts the demos' recorded rewards beside the env's: they must be the same reward.
+
+    Raises:
+        DatasetError: The dataset was recorded with robosuite's sparse reward (robomimic's own files).
+    """
+    kwargs = demos.dataset.env_args.get("env_kwargs", {})
+    if kwargs.get("reward_shaping") is False:
+        raise DatasetError(
+            f"{demos.dataset.path}: env_args.env_kwargs.reward_shaping is false: its rewards are robosuite's "
+            "sparse one, not the dense reward method dense trains on"
+        )
+
+
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
     """Trainer, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
     annotations = config.annotations if config.method == "phirl" else None
@@ -193,6 +207,8 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     }
     demos = load_demonstrations(ENV_IDS[config.env], config.dataset, annotations, config.filter_key, **load)
     online = _online_demos(config, demos, **load)
+    if config.method == "dense":
+        _check_recorded_rewards(demos)
     if checkpoint is None:
         trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
         trainer.set_demo_range(np.concatenate([demos.expert.obs, demos.expert.next_obs]))

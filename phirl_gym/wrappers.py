@@ -34,6 +34,8 @@ RewardKind = str
 #: The reward kinds the core computes (``RewardNet.policy_reward``).
 REWARD_KINDS: tuple[RewardKind, ...] = tuple(REWARD_KINDS_IN_CORE)
 RewardSource = RewardNet | Trainer
+#: The env's own reward, passed through (``method = "dense"``: SAC on robosuite's dense reward).
+ENV_REWARD: RewardKind = "env"
 
 
 def _env_obs_keys(env: gym.Env | VecEnv) -> list[str] | None:
@@ -310,7 +312,10 @@ class PHIRLVecReward(VecEnvWrapper):
                 next_obs[i] = info["terminal_observation"]
                 truncated = info.get("TimeLimit.truncated", False)
                 terminated[i] = 0.0 if truncated or self.keep_terminal_potential else 1.0
-        rewards = learned_reward(self.source, self.reward_kind, self._last_obs, next_obs, terminated)
+        if self.reward_kind == ENV_REWARD:
+            rewards = np.asarray(env_rewards, np.float32)
+        else:
+            rewards = learned_reward(self.source, self.reward_kind, self._last_obs, next_obs, terminated)
         self.records.append(
             StepRecord(
                 self._last_obs,

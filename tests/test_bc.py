@@ -57,3 +57,25 @@ def test_the_bc_baseline_is_a_run_that_evaluates_like_any_other(tiny_data, tmp_p
     assert (run / "eval_curve.csv").read_text().splitlines()[1].startswith("0,")
     evaluation = evaluate_run(run, episodes=3)
     assert evaluation["method"] == "bc" and len(evaluation["episode_successes_at_end"]) == 3
+
+
+def test_the_dense_baseline_trains_sac_on_the_env_reward_with_the_demos_recorded_rewards(tiny_data, tmp_path):
+    from phirl_gym.expert import load_demonstrations
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import _build, resolve
+
+    data, _ = tiny_data
+    config = resolve(RunConfig(env="pointlift", dataset=str(data), method="dense", timesteps=300))
+    assert config.reward == "env" and config.online_every == 0
+    config.validate()
+    run = _build(config, tmp_path, None)
+    expert = load_demonstrations("phirl_gym/PointLift-v0", data, hold_until=config.horizon).expert
+    buffer = run.model.replay_buffer
+    stored = buffer.rewards[: buffer.expert_rows].reshape(-1)
+    np.testing.assert_allclose(stored, expert.rewards[: len(stored)])
+    assert np.ptp(stored) > 0  # the recorded env rewards, not zeros
+    run.model.learn(300, callback=run.phirl)
+    samples = buffer.sample(64)
+    rows = buffer.rewards[: buffer.pos].reshape(-1)
+    assert np.isin(samples.rewards.numpy().reshape(-1), rows).all()  # stored rewards, not a net's
+    run.env.close()

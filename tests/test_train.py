@@ -348,6 +348,10 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
         ({"demo_batch_fraction": 1.5}, "demo_batch_fraction"),
         ({"algo": "ppo", "bc_weight": 1.0}, "bc_weight"),
         ({"expert_in_replay": False, "demo_batch_fraction": 0.5}, "demo_batch_fraction"),
+        ({"reward": "env"}, "method dense"),
+        ({"method": "dense", "reward": "f"}, "method dense"),
+        ({"method": "dense", "algo": "ppo"}, "method dense"),
+        ({"method": "bc", "algo": "ppo"}, "method bc"),
     ],
 )
 def test_invalid_throughput_and_demo_settings_are_refused_by_name(fields, word):
