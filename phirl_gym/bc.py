@@ -1,8 +1,10 @@
 """Behaviour cloning of the demonstrations into SAC's actor: before training, and beside SAC's loss.
 
 - :func:`clone`: fit the actor's deterministic action ``tanh(μ(s))`` to the demos' actions (mean squared
-  error, as robomimic's BC) for a number of Adam steps. With no RL after it this is the BC baseline;
-  before SAC it is a BC-initialised actor (``RunConfig.bc_steps``).
+  error, as robomimic's BC) for a number of Adam steps, and its log std to that of :data:`CLONE_STD`.
+  With no RL after it this is the BC baseline; before SAC it is a BC-initialised actor
+  (``RunConfig.bc_steps``) that explores around the demos' actions rather than with SB3's initial std of
+  about 1, under which a cloned mean acts almost at random.
 - :class:`BCTerm`: adds ``weight · MSE`` on a fresh demo batch to every SAC actor update
   (``RunConfig.bc_weight``), as TD3+BC does, by accumulating its gradient just before the actor's
   optimiser steps. SB3's own loss and schedule are untouched.
@@ -10,6 +12,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -19,10 +22,20 @@ from stable_baselines3 import SAC
 
 from phirl_gym.expert import ExpertData
 
+#: The std (before the tanh) a cloned actor explores with: about what SAC's default target entropy of
+#: ``-dim(A)`` asks for (a Gaussian's entropy is ``-1`` per dimension at ``σ ≈ 0.09``).
+CLONE_STD = 0.1
+
 
 def _bc_loss(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    mean, _, _ = model.actor.get_action_dist_params(obs)
-    return torch.mean((torch.tanh(mean) - actions) ** 2)
+    return _fit(model, obs, actions)[0]
+
+
+def _fit(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The deterministic action's mean squared error, and the log std's squared distance to CLONE_STD's."""
+    mean, log_std, _ = model.actor.get_action_dist_params(obs)
+    std_error = torch.mean((log_std - math.log(CLONE_STD)) ** 2)
+    return torch.mean((torch.tanh(mean) - actions) ** 2), std_error
 
 
 class _DemoBatches:
@@ -43,7 +56,7 @@ class _DemoBatches:
 def clone(
     model: SAC, expert: ExpertData, steps: int, batch_size: int = 256, lr: float = 1e-3, seed: int = 0
 ) -> list[float]:
-    """Fit ``model``'s actor to the demos for ``steps`` Adam steps; returns the loss every 1000 steps.
+    """Fit ``model``'s actor to the demos for ``steps`` Adam steps; returns the action's MSE every 1000.
 
     The actor's own optimiser is left as it was (a separate Adam does the cloning).
     """
@@ -52,9 +65,9 @@ def clone(
     model.actor.set_training_mode(True)
     losses = []
     for step in range(steps):
-        loss = _bc_loss(model, *batches.draw())
+        loss, std_error = _fit(model, *batches.draw())
         optimizer.zero_grad()
-        loss.backward()
+        (loss + std_error).backward()
         optimizer.step()
         if step % 1000 == 0 or step == steps - 1:
             losses.append(loss.item())

@@ -79,3 +79,13 @@ def test_the_dense_baseline_trains_sac_on_the_env_reward_with_the_demos_recorded
     rows = buffer.rewards[: buffer.pos].reshape(-1)
     assert np.isin(samples.rewards.numpy().reshape(-1), rows).all()  # stored rewards, not a net's
     run.env.close()
+
+
+def test_a_cloned_actor_explores_with_the_clone_s_std_not_sb3_s_initial_one():
+    from phirl_gym.bc import CLONE_STD
+
+    model, expert = SAC("MlpPolicy", ENV, seed=0), demos()
+    clone(model, expert, steps=1500, seed=0)
+    with torch.no_grad():
+        _, log_std, _ = model.actor.get_action_dist_params(torch.as_tensor(expert.obs))
+    np.testing.assert_allclose(log_std.exp().numpy(), CLONE_STD, rtol=0.2)
