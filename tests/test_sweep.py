@@ -113,6 +113,17 @@ def test_a_sweep_runs_resumes_reports_and_survives_a_dead_worker(tmp_path):
     assert {cell.method: s for cell, s in again.items()} == {"phirl": "skipped", "airl": "done"}
     pairs = write_report(grid, out)["pairs"]
     assert set(pairs) == {"ph"} and 0.0 <= pairs["ph"]["success_p"] <= 1.0
+    text = (out / "report.md").read_text()
+    assert "success at end" in text and "Welch p (episodes)" in text
+
+
+def test_welch_over_episodes_pools_every_seed_s_episodes():
+    from phirl_gym.sweep.report import _welch_over_episodes
+
+    a, b = {"successes": 45, "episodes": 50}, {"successes": 30, "episodes": 50}
+    assert _welch_over_episodes(a, b) < 0.001
+    assert _welch_over_episodes(a, {"successes": 44, "episodes": 50}) > 0.5
+    assert _welch_over_episodes({"successes": 50, "episodes": 50}, {"successes": 0, "episodes": 50}) == 0.0
 
 
 @pytest.mark.slow
