@@ -156,10 +156,10 @@ class RunConfig:
     annotations: str = ""
     """Progress annotations (project JSON file or the authors' folder); unused by AIRL."""
     method: str = "phirl"
-    """``phirl``, ``airl`` (the same run with every shaping weight 0) or ``bc`` (behaviour cloning of the
-    demos into SAC's actor for ``bc_steps`` Adam steps, default :data:`BC_STEPS`, and no RL: the baseline
-    a user tries first), or ``dense`` (SAC on the env's own reward, robosuite's dense one on Lift, with the
-    demos and their recorded rewards in the replay buffer; no discriminator)."""
+    """``phirl``; ``airl`` (the same run with every shaping weight 0); ``bc`` (behaviour cloning of the
+    demos into SAC's actor for ``bc_steps`` Adam steps, default 10,000, and no RL: the baseline a user
+    tries first); or ``dense`` (SAC on the env's own reward, robosuite's dense one on Lift, with the demos
+    and their recorded rewards in the replay buffer; no discriminator)."""
     algo: str = "sac"
     """``sac`` or ``ppo``."""
     timesteps: int = 30_000
@@ -179,7 +179,7 @@ class RunConfig:
     every ``1 / (updates_per_step * n_envs)`` joint steps); either must be a whole number."""
     overlap_updates: bool | None = None
     """SAC with ``subproc_envs``: run the gradient steps while the envs step, instead of after
-    (:mod:`phirl_gym.overlap`; the updates then see the replay buffer one joint step behind). Default: the
+    (phirl_gym/overlap.py; the updates then see the replay buffer one joint step behind). Default: the
     env's (PointLift no, Lift yes; PPO never)."""
     horizon: int | None = None
     """Episode length (default: the env's own, 300 for Lift, 50 for PointLift)."""
@@ -209,10 +209,10 @@ class RunConfig:
     buffer fills."""
     bc_steps: int = 0
     """SAC: before training, fit the actor's deterministic action to the demos' (mean squared error) for
-    this many Adam steps (:func:`phirl_gym.bc.clone`): a BC-initialised actor. 0: none."""
+    this many Adam steps (phirl_gym/bc.py): a BC-initialised actor. 0: none."""
     bc_weight: float = 0.0
     """SAC: add this times the actor's mean squared error on a demo batch to every actor update
-    (:class:`phirl_gym.bc.BCTerm`, as TD3+BC); 0: none."""
+    (phirl_gym/bc.py, as TD3+BC); 0: none."""
     normalize_reward: bool = True
     """PPO: divide relabelled rewards by their running std."""
     reward: str | None = None
