@@ -17,13 +17,15 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
 from scipy import stats
 from stable_baselines3 import PPO, SAC
 
 from phirl_gym.data import atomic_path
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
-from phirl_gym.run_files import read_run_config, run_choice
+from phirl_gym.run_files import ACTOR_FILE, read_run_config, run_choice
 from phirl_gym.settings import CHOICES
 
 
@@ -115,14 +117,10 @@ def evaluate_run(
     algo_name, env_name, method = (
         run_choice(config, run_dir, name, CHOICES[name]) for name in ("algo", "env", "method")
     )
-    algo = SAC if algo_name == "sac" else PPO
-    policy_path = run_dir / "policy.zip"
-    if not policy_path.exists():
-        raise ConfigError(f"{run_dir}: no policy.zip (has the run finished?)")
-    model = algo.load(policy_path, device="cpu")
     env_horizon = horizon if horizon is not None else config.get("horizon")
     kwargs = {} if env_horizon is None else {"horizon": env_horizon}
     env = gym.make(ENV_IDS[env_name], **kwargs)
+    model = _load_policy(run_dir, config, algo_name, env)
     try:
         result = evaluate_policy(model, env, episodes=episodes, seed=seed, horizon=env_horizon)
     finally:
@@ -131,6 +129,28 @@ def evaluate_run(
     with atomic_path(run_dir / "eval.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2))
     return result
+
+
+def _load_policy(run_dir: Path, config: dict[str, Any], algo_name: str, env: gym.Env) -> Any:
+    """The run's ``policy.zip``, or a SAC actor rebuilt from ``actor.safetensors`` and the stored config."""
+    policy_path, actor_path = run_dir / "policy.zip", run_dir / ACTOR_FILE
+    if policy_path.exists():
+        return (SAC if algo_name == "sac" else PPO).load(policy_path, device="cpu")
+    if algo_name != "sac" or not actor_path.exists():
+        raise ConfigError(f"{run_dir}: no policy.zip (has the run finished?)")
+    kwargs = config.get("algo_kwargs") or {}
+    model = SAC("MlpPolicy", env, buffer_size=1, policy_kwargs=kwargs.get("policy_kwargs"), device="cpu")
+    try:
+        model.actor.load_state_dict(load_file(actor_path))
+    except (OSError, RuntimeError, SafetensorError) as err:
+        raise ConfigError(f"{actor_path}: not this run's actor ({str(err).splitlines()[0]})") from None
+    return model
+
+
+def save_actor(model: SAC, path: Path) -> None:
+    """Write SAC's actor weights to ``path`` (safetensors), atomically."""
+    with atomic_path(path) as tmp:
+        save_file({k: v.detach().contiguous() for k, v in model.actor.state_dict().items()}, str(tmp))
 
 
 def two_proportion_test(successes_a: int, n_a: int, successes_b: int, n_b: int) -> tuple[float, float]:

@@ -13,6 +13,9 @@ from phirl_gym.errors import ConfigError
 CONFIG_FILE = "config.json"
 #: The final learned reward (a :class:`~phirl_gym.RewardNet` file).
 REWARD_FILE = "reward.safetensors"
+#: SAC's final actor alone (its weights, no critic or optimiser state: ~1/10 of ``policy.zip``), which
+#: ``phirl evaluate`` plays when ``policy.zip`` is not there (published results keep only this).
+ACTOR_FILE = "actor.safetensors"
 
 
 def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:

@@ -2,11 +2,12 @@
 
 A run directory holds ``config.json`` (the resolved :class:`~phirl_gym.settings.RunConfig`: every
 setting the run used), ``reward.safetensors`` (the learned reward net), ``trainer.safetensors`` (full
-trainer state), ``policy.zip`` (the final SB3 policy), ``eval_curve.csv`` (the current policy evaluated
-every ``eval_every`` steps, a row appended as each is measured), ``policy_best.zip`` (the best of those
-evaluations, for reference), ``metrics.csv`` (one row per PHIRL round, rewritten at each evaluation) and
-the latest checkpoint (:mod:`phirl_gym.checkpoints`, for ``--resume``). With the same seed a resumed
-PointLift run ends with exactly the reward net of an uninterrupted one.
+trainer state), ``policy.zip`` (the final SB3 policy; for SAC also ``actor.safetensors``, its actor
+alone, which ``phirl evaluate`` plays without ``policy.zip``), ``eval_curve.csv`` (the current policy
+evaluated every ``eval_every`` steps, a row appended as each is measured), ``policy_best.zip`` (the best of
+those evaluations, for reference), ``metrics.csv`` (one row per PHIRL round, rewritten at each
+evaluation) and the latest checkpoint (:mod:`phirl_gym.checkpoints`, for ``--resume``). With the same seed
+a resumed PointLift run ends with exactly the reward net of an uninterrupted one.
 
 Labelled policy rollouts (``online_demos``: ``phirl rollouts``, then labels) join the trainer as online
 demos whenever a run is built, fresh or resumed: the checkpoint does not hold them, ``config.json`` does.
@@ -40,7 +41,7 @@ from phirl_gym.checkpoints import Checkpoint, Stateful, has_checkpoint, load_che
 from phirl_gym.data import write_atomic
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError, DatasetError
-from phirl_gym.evaluate import evaluate_policy
+from phirl_gym.evaluate import evaluate_policy, save_actor
 from phirl_gym.expert import Demonstrations, ExpertData, load_demonstrations
 from phirl_gym.overlap import TrainWhileStepping
 from phirl_gym.periodic import (
@@ -53,7 +54,7 @@ from phirl_gym.periodic import (
 )
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
-from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config
+from phirl_gym.run_files import ACTOR_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.settings import RunConfig
 from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
 
@@ -274,6 +275,8 @@ def _write_outputs(run: Run, run_dir: Path) -> None:
     buffer = io.BytesIO()
     run.model.save(buffer)
     write_atomic(run_dir / "policy.zip", buffer.getvalue())
+    if isinstance(run.model, SAC):
+        save_actor(run.model, run_dir / ACTOR_FILE)
     write_csv(run_dir / "metrics.csv", run.phirl.history)
 
 
@@ -296,6 +299,7 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
     buffer = io.BytesIO()
     model.save(buffer)
     write_atomic(run_dir / "policy.zip", buffer.getvalue())
+    save_actor(model, run_dir / ACTOR_FILE)
 
 
 def train(

@@ -114,3 +114,20 @@ def test_a_run_whose_config_lacks_a_field_is_refused_naming_the_file(tmp_path, c
     (tmp_path / "config.json").write_text(json.dumps(config))
     with pytest.raises(ConfigError, match=f"config.json: {message}"):
         evaluate_run(tmp_path)
+
+
+def test_a_run_with_only_its_actor_left_evaluates_as_with_its_policy(tiny_data, tmp_path):
+    from phirl_gym.errors import ConfigError
+    from phirl_gym.evaluate import evaluate_run
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import train
+
+    data, ann = tiny_data
+    config = RunConfig(env="pointlift", dataset=str(data), annotations=str(ann), timesteps=400, eval_every=0)
+    run = train(config, tmp_path / "run", progress=False)
+    full = evaluate_run(run, episodes=4)
+    (run / "policy.zip").unlink()
+    assert evaluate_run(run, episodes=4)["episode_env_rewards"] == full["episode_env_rewards"]
+    (run / "actor.safetensors").write_bytes(b"not a tensor file")
+    with pytest.raises(ConfigError, match=r"actor\.safetensors"):
+        evaluate_run(run, episodes=1)
