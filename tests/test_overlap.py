@@ -53,3 +53,22 @@ def test_a_run_with_subprocess_envs_demo_batches_and_a_bc_term_resumes(tiny_data
     train(config, tmp_path / "run", resume=True, progress=False)
     curve = (tmp_path / "run" / "eval_curve.csv").read_text().splitlines()
     assert curve[-1].startswith("800")
+
+
+@pytest.mark.slow
+def test_a_lift_run_with_its_defaults_steps_two_subprocess_envs_and_trains(tmp_path):
+    from phirl_gym.data.annotate import annotate
+    from phirl_gym.data.collect import collect
+
+    data, ann = tmp_path / "lift.hdf5", tmp_path / "lift_ann.json"
+    collect("lift", "ph", data, n_demos=2, seed=0, progress=False)
+    annotate(data, ann, fraction=1.0, seed=0, progress=False)
+    fields = {
+        "env": "lift", "dataset": str(data), "annotations": str(ann), "timesteps": 400, "horizon": 50,
+        "eval_every": 0, "eval_episodes": 1, "checkpoint_every": 0, "algo_kwargs": {"learning_starts": 100},
+    }  # fmt: skip
+    run = train(RunConfig.from_dict(fields), tmp_path / "run", progress=False)
+    stored = json.loads((run / "config.json").read_text())
+    assert (stored["n_envs"], stored["subproc_envs"], stored["overlap_updates"]) == (2, True, True)
+    assert (run / "actor.safetensors").exists() and (run / "reward.safetensors").exists()
+    assert len((run / "metrics.csv").read_text().splitlines()) > 2  # PHIRL rounds ran
