@@ -258,7 +258,8 @@ class RunConfig:
     """End training episodes at the first success, as the demonstrations end (their last transition is
     then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes. The env's
     success signal then tells the policy where the task ends, which a constant reward can exploit
-    (docs/experiments.md, section 5). Default: the env's (PointLift no, Lift yes)."""
+    (docs/experiments.md, section 5). Default: the env's (PointLift no, Lift yes), but no for method
+    ``dense``, whose positive dense reward would make ending the episode at success a loss."""
     shape_warmup: int = 0
     """PHIRL: shaping steps on the annotated demos before training starts (their states first set the
     observation normaliser), so the policy's first rewards already follow progress; 0: none."""
@@ -287,6 +288,8 @@ class RunConfig:
         """
         self._check_choices()
         loop = {name: value for name, value in DEFAULT_RUN[self.env].items() if getattr(self, name) is None}
+        if self.method == "dense" and self.terminate_on_success is None:
+            loop["terminate_on_success"] = False  # ending at success would forfeit the steps' dense reward
         if self.hold_success is None:  # held states only where episodes run on past success
             loop["hold_success"] = not loop.get("terminate_on_success", self.terminate_on_success)
         if self.method != "phirl":  # nothing to annotate for: one grid can set the step for every method
