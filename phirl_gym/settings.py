@@ -111,8 +111,9 @@ DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
     ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
 }
 
-#: Adam steps of the BC baseline (``method = "bc"``) when ``bc_steps`` does not say: on Lift PH the clone's
-#: mean squared error has levelled off by then (docs/experiments.md, section 29).
+#: Adam steps of the BC baseline (``method = "bc"``) when ``bc_steps`` does not say: on Lift PH the fit's
+#: mean squared error was 0.015, 0.017, 0.012 and 0.010 after 2000-8000 steps (docs/experiments.md,
+#: section 29).
 BC_STEPS = 10_000
 #: The discriminator's ``log π`` term (RunConfig.disc_log_pi).
 LOG_PI_MODES = ("policy", "alpha", "none")
@@ -174,9 +175,9 @@ class RunConfig:
     (PointLift no, Lift yes)."""
     updates_per_step: float | None = None
     """SAC: gradient steps per env step (the update-to-data ratio; default: the env's, PointLift 1, Lift
-    0.5). With ``n_envs`` environments SB3
-    steps them together, so ``updates_per_step * n_envs`` gradient steps follow each joint step (or one
-    every ``1 / (updates_per_step * n_envs)`` joint steps); either must be a whole number."""
+    0.5). SB3 steps the ``n_envs`` envs together, so ``updates_per_step * n_envs`` gradient steps follow
+    each joint step (or one every ``1 / (updates_per_step * n_envs)`` joint steps); either must be a whole
+    number."""
     overlap_updates: bool | None = None
     """SAC with ``subproc_envs``: run the gradient steps while the envs step, instead of after
     (phirl_gym/overlap.py; the updates then see the replay buffer one joint step behind). Default: the
@@ -359,7 +360,7 @@ class RunConfig:
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
         if (resolved.reward == ENV_REWARD) != (self.method == "dense"):
-            raise ConfigError(f"reward: {ENV_REWARD!r} is method dense's reward, and only its")
+            raise ConfigError(f"reward: {ENV_REWARD!r} is method dense's reward and no other method's")
         if self.method != "phirl" and self.shape_warmup:
             raise ConfigError(
                 f"shape_warmup: the warm-up fits PHIRL's progress shaping; {self.method} has none"
