@@ -363,7 +363,7 @@ class RunConfig:
             raise ConfigError(f"reward: {ENV_REWARD!r} is method dense's reward and no other method's")
         if self.method != "phirl" and self.shape_warmup:
             raise ConfigError(
-                f"shape_warmup: the warm-up fits PHIRL's progress shaping; {self.method} has none"
+                f"shape_warmup: the warm-up fits PHIRL's progress shaping; {self.method.upper()} has none"
             )
         self._check_online_demos()
 
@@ -421,7 +421,8 @@ class RunConfig:
                 raise ConfigError(f"online_demos[{i}]: {list(pair)} is listed twice")
         if self.method != "phirl" and pairs:
             raise ConfigError(
-                f"online_demos: labelled rollouts feed PHIRL's progress shaping; {self.method} has none"
+                "online_demos: labelled rollouts feed PHIRL's progress shaping; "
+                f"{self.method.upper()} has none"
             )
 
     def _check_choices(self) -> None:
