@@ -27,10 +27,6 @@ from phirl_gym.expert import ExpertData
 CLONE_STD = 0.1
 
 
-def _bc_loss(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    return _fit(model, obs, actions)[0]
-
-
 def _fit(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The deterministic action's mean squared error, and the log std's squared distance to CLONE_STD's."""
     mean, log_std, _ = model.actor.get_action_dist_params(obs)
@@ -100,7 +96,7 @@ class BCTerm:
 
     def step(self, *args: Any, **kwargs: Any) -> Any:
         """Add the BC gradient, then run the optimiser's own step."""
-        loss = _bc_loss(self.model, *self.batches.draw())
+        loss, _ = _fit(self.model, *self.batches.draw())
         (self.weight * loss).backward()
         self.last_loss = loss.item()
         return self._step(*args, **kwargs)

@@ -350,7 +350,7 @@ class RunConfig:
                 raise ConfigError(f"{name} must be a number in [0, {top:g}], got {value!r}")
         if self.disc_log_pi_floor is not None and not math.isfinite(self.disc_log_pi_floor):
             raise ConfigError(f"disc_log_pi_floor must be a finite number, got {self.disc_log_pi_floor!r}")
-        self._check_updates(resolved)
+        self._check_sac_settings(resolved)
         if not self.dataset:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:
@@ -389,7 +389,7 @@ class RunConfig:
             "joint env step; it or its inverse must be a whole number"
         )
 
-    def _check_updates(self, resolved: RunConfig) -> None:
+    def _check_sac_settings(self, resolved: RunConfig) -> None:
         if resolved.method in ("bc", "dense") and resolved.algo != "sac":
             raise ConfigError(f"method {resolved.method}: a SAC baseline; set algo sac")
         resolved.sac_schedule()

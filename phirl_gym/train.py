@@ -272,12 +272,17 @@ def _learn(
 def _write_outputs(run: Run, run_dir: Path) -> None:
     run.trainer.reward_net().save(run_dir / REWARD_FILE)
     run.trainer.save(run_dir / "trainer.safetensors")
-    buffer = io.BytesIO()
-    run.model.save(buffer)
-    write_atomic(run_dir / "policy.zip", buffer.getvalue())
-    if isinstance(run.model, SAC):
-        save_actor(run.model, run_dir / ACTOR_FILE)
+    _save_policy(run.model, run_dir)
     write_csv(run_dir / "metrics.csv", run.phirl.history)
+
+
+def _save_policy(model: BaseAlgorithm, run_dir: Path) -> None:
+    """The final ``policy.zip`` and, for SAC, its actor alone (``actor.safetensors``)."""
+    buffer = io.BytesIO()
+    model.save(buffer)
+    write_atomic(run_dir / "policy.zip", buffer.getvalue())
+    if isinstance(model, SAC):
+        save_actor(model, run_dir / ACTOR_FILE)
 
 
 def _train_bc(config: RunConfig, run_dir: Path) -> None:
@@ -296,10 +301,7 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
         "seconds": round(time.perf_counter() - start, 1),
     }
     write_csv(run_dir / EvalCurveCallback.FILE, [row], EvalCurveCallback.COLUMNS)
-    buffer = io.BytesIO()
-    model.save(buffer)
-    write_atomic(run_dir / "policy.zip", buffer.getvalue())
-    save_actor(model, run_dir / ACTOR_FILE)
+    _save_policy(model, run_dir)
 
 
 def train(
