@@ -7,7 +7,12 @@
   about 1, under which a cloned mean acts almost at random.
 - :class:`BCTerm`: adds ``weight · MSE`` on a fresh demo batch to every SAC actor update
   (``RunConfig.bc_weight``), as TD3+BC does, by accumulating its gradient just before the actor's
-  optimiser steps. SB3's own loss and schedule are untouched.
+  optimiser steps. SB3's own loss and schedule are untouched. With ``q_filter`` (``RunConfig.bc_q_filter``)
+  only the demo actions the critic values above the actor's own count (Nair et al., 2018), so the
+  learned reward decides where the demos are followed.
+- :func:`hold_actor`: the actor's optimiser skips its steps for the first gradient steps of training
+  (``RunConfig.critic_warmup_steps``), so that the critic learns the clone's values before the actor
+  follows the critic.
 """
 
 from __future__ import annotations
@@ -27,11 +32,17 @@ from phirl_gym.expert import ExpertData
 CLONE_STD = 0.1
 
 
-def _fit(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The deterministic action's mean squared error, and the log std's squared distance to CLONE_STD's."""
+def _fit(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The deterministic action, its squared error per demo, and log std's squared distance to CLONE_STD's."""
     mean, log_std, _ = model.actor.get_action_dist_params(obs)
     std_error = torch.mean((log_std - math.log(CLONE_STD)) ** 2)
-    return torch.mean((torch.tanh(mean) - actions) ** 2), std_error
+    action = torch.tanh(mean)
+    return action, torch.mean((action - actions) ** 2, dim=1), std_error
+
+
+def _q(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """The critic's value of each action: the minimum over its Q-networks, as SAC's actor loss uses."""
+    return torch.min(torch.cat(model.critic(obs, actions), dim=1), dim=1).values
 
 
 class _DemoBatches:
@@ -61,7 +72,8 @@ def clone(
     model.actor.set_training_mode(True)
     losses = []
     for step in range(steps):
-        loss, std_error = _fit(model, *batches.draw())
+        _, errors, std_error = _fit(model, *batches.draw())
+        loss = errors.mean()
         optimizer.zero_grad()
         (loss + std_error).backward()
         optimizer.step()
@@ -75,13 +87,18 @@ class BCTerm:
     """``weight · MSE`` of the actor's deterministic action on demos, added to each SAC actor update.
 
     Installed on ``model.actor.optimizer``: its ``step`` first backpropagates the BC loss of a fresh demo
-    batch (SAC's actor loss has just been backpropagated into the same gradients), then steps.
+    batch (SAC's actor loss has just been backpropagated into the same gradients), then steps. With
+    ``q_filter`` a demo's error counts only where ``Q(s, a_demo) > Q(s, π(s))``; the loss stays a mean over
+    the whole batch, so ``weight`` means the same with and without the filter.
     """
 
-    def __init__(self, model: SAC, expert: ExpertData, weight: float, seed: int = 0) -> None:
-        self.model, self.weight = model, weight
+    def __init__(
+        self, model: SAC, expert: ExpertData, weight: float, q_filter: bool = False, seed: int = 0
+    ) -> None:
+        self.model, self.weight, self.q_filter = model, weight, q_filter
         self.batches = _DemoBatches(model, expert, model.batch_size, seed)
         self.last_loss = float("nan")
+        self.last_kept = 1.0  # share of the demo batch the Q filter kept
         optimizer = model.actor.optimizer
         self._step: Callable[..., Any] = optimizer.step
         optimizer.step = self.step  # type: ignore[method-assign]
@@ -96,10 +113,32 @@ class BCTerm:
 
     def step(self, *args: Any, **kwargs: Any) -> Any:
         """Add the BC gradient, then run the optimiser's own step."""
-        loss, _ = _fit(self.model, *self.batches.draw())
+        obs, actions = self.batches.draw()
+        action, errors, _ = _fit(self.model, obs, actions)
+        if self.q_filter:
+            with torch.no_grad():
+                kept = (_q(self.model, obs, actions) > _q(self.model, obs, action)).float()
+            self.last_kept = kept.mean().item()
+            errors = errors * kept
+        loss = errors.mean()
         (self.weight * loss).backward()
         self.last_loss = loss.item()
         return self._step(*args, **kwargs)
 
 
-__all__ = ["BCTerm", "clone"]
+def hold_actor(model: SAC, updates: int) -> None:
+    """Make the actor's optimiser skip its steps while SAC has made fewer than ``updates`` gradient steps.
+
+    SB3 counts ``model._n_updates`` once per ``train`` call, so the hold ends at that granularity; the
+    count is in the model's checkpoint, so a resumed run holds exactly as long.
+    """
+    optimizer = model.actor.optimizer
+    step: Callable[..., Any] = optimizer.step
+
+    def held_step(*args: Any, **kwargs: Any) -> Any:
+        return None if model._n_updates < updates else step(*args, **kwargs)
+
+    optimizer.step = held_step  # type: ignore[method-assign]
+
+
+__all__ = ["BCTerm", "clone", "hold_actor"]

@@ -130,6 +130,7 @@ _LOWEST = {
     "shape_warmup": 0,
     "checkpoint_every": 0,
     "bc_steps": 0,
+    "critic_warmup_steps": 0,
     "torch_threads": 1,
 }
 #: The allowed values of the RunConfig fields that take one of a few.
@@ -214,6 +215,13 @@ class RunConfig:
     bc_weight: float = 0.0
     """SAC: add this times the actor's mean squared error on a demo batch to every actor update
     (phirl_gym/bc.py, as TD3+BC); 0: none."""
+    bc_q_filter: bool = False
+    """SAC with ``bc_weight``: count a demo's error only where the critic values the demo's action above
+    the actor's (the Q filter of Nair et al., 2018): the learned reward, through the critic, decides
+    which demo actions the actor keeps."""
+    critic_warmup_steps: int = 0
+    """SAC: the first this many gradient steps train the critic only; the actor (the clone, with
+    ``bc_steps``) is held, so that it follows a critic that has learned its values, not a random one."""
     normalize_reward: bool = True
     """PPO: divide relabelled rewards by their running std."""
     reward: str | None = None
@@ -393,9 +401,13 @@ class RunConfig:
         if resolved.method in ("bc", "dense") and resolved.algo != "sac":
             raise ConfigError(f"method {resolved.method}: a SAC baseline; set algo sac")
         resolved.sac_schedule()
-        for name in ("bc_steps", "bc_weight", "demo_batch_fraction"):
+        for name in ("bc_steps", "bc_weight", "bc_q_filter", "critic_warmup_steps", "demo_batch_fraction"):
             if getattr(resolved, name) and resolved.algo != "sac":
                 raise ConfigError(f"{name}: only SAC's actor and replay buffer take demos this way")
+        if not isinstance(resolved.bc_q_filter, bool):
+            raise ConfigError(f"bc_q_filter must be true or false, got {resolved.bc_q_filter!r}")
+        if resolved.bc_q_filter and not resolved.bc_weight:
+            raise ConfigError("bc_q_filter: filters the BC term; set bc_weight above 0")
         if resolved.demo_batch_fraction and not resolved.expert_in_replay:
             raise ConfigError("demo_batch_fraction: needs the demos in the replay buffer (expert_in_replay)")
         if resolved.overlap_updates and not (resolved.algo == "sac" and resolved.subproc_envs):

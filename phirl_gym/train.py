@@ -244,7 +244,15 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     if config.algo == "sac":
         model.replay_buffer.demo_fraction = config.demo_batch_fraction  # type: ignore[union-attr]
         if config.bc_weight > 0:
-            stateful["bc"] = bc.BCTerm(model, demos.expert, config.bc_weight, seed=config.seed)  # type: ignore[arg-type]
+            stateful["bc"] = bc.BCTerm(
+                model,  # type: ignore[arg-type]
+                demos.expert,
+                config.bc_weight,
+                config.bc_q_filter,
+                seed=config.seed,
+            )
+        if config.critic_warmup_steps > 0:
+            bc.hold_actor(model, config.critic_warmup_steps)  # type: ignore[arg-type]
     if checkpoint is not None:
         checkpoint.restore(model, env, stateful)
     if overlap is not None:

@@ -5,7 +5,7 @@ import torch
 from stable_baselines3 import SAC
 
 import phirl_gym  # noqa: F401
-from phirl_gym.bc import BCTerm, clone
+from phirl_gym.bc import BCTerm, clone, hold_actor
 from phirl_gym.expert import ExpertData
 
 ENV = "phirl_gym/PointLift-v0"
@@ -42,6 +42,43 @@ def test_the_bc_term_pulls_sac_s_actor_toward_the_demos():
         errors.append(bc_error(model, expert))
         assert np.isfinite(term.last_loss)
     assert errors[1] < 0.5 * errors[0]
+
+
+def test_the_q_filter_follows_only_the_demo_actions_the_critic_values_above_the_actor_s():
+    errors, kept = {}, {}
+    for preferred in ("small", "large"):  # a critic that values actions near 0, or far from it
+        model, expert = SAC("MlpPolicy", ENV, seed=0), demos()
+        sign = -1.0 if preferred == "small" else 1.0
+        model.critic.forward = lambda obs, actions, s=sign: (s * (actions**2).sum(1, keepdim=True),) * 2
+        before = bc_error(model, expert)
+        term = BCTerm(model, expert, 1.0, q_filter=True, seed=0)
+        for step in range(200):
+            model.actor.optimizer.zero_grad()
+            model.actor.optimizer.step()
+            if step == 0:
+                kept[preferred] = term.last_kept
+        errors[preferred] = bc_error(model, expert) / before
+    # the untrained actor acts near 0: a critic preferring that keeps no demo, one preferring the demos'
+    # larger actions keeps most at first, and only that one pulls the actor toward them
+    assert kept["small"] == 0.0 and errors["small"] == 1.0
+    assert kept["large"] > 0.8 and errors["large"] < 0.5
+
+
+def test_a_held_actor_stays_the_clone_while_the_critic_learns():
+    model = SAC("MlpPolicy", ENV, seed=0, learning_starts=0)
+    model.learn(300)
+    actor = [p.detach().clone() for p in model.actor.parameters()]
+    critic = [p.detach().clone() for p in model.critic.parameters()]
+    hold_actor(model, model._n_updates + 100)  # learn() has already made updates
+
+    def moved(before, module):
+        return any(not torch.equal(a, b) for a, b in zip(before, module.parameters(), strict=True))
+
+    model.train(gradient_steps=60, batch_size=64)
+    model.train(gradient_steps=60, batch_size=64)  # starts 60 updates in, under the hold's 100
+    assert not moved(actor, model.actor) and moved(critic, model.critic)
+    model.train(gradient_steps=5, batch_size=64)
+    assert moved(actor, model.actor)
 
 
 def test_the_bc_baseline_is_a_run_that_evaluates_like_any_other(tiny_data, tmp_path):

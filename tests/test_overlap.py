@@ -43,6 +43,7 @@ def test_a_run_with_subprocess_envs_demo_batches_and_a_bc_term_resumes(tiny_data
         "env": "pointlift", "dataset": str(data), "annotations": str(ann), "timesteps": 800,
         "eval_every": 0, "checkpoint_every": 200, "n_envs": 2, "subproc_envs": True,
         "overlap_updates": True, "demo_batch_fraction": 0.5, "bc_steps": 50, "bc_weight": 1.0,
+        "bc_q_filter": True, "critic_warmup_steps": 50,
     }  # fmt: skip
     config = RunConfig.from_dict(fields)
     train(RunConfig.from_dict({**fields, "timesteps": 400}), tmp_path / "run", progress=False)

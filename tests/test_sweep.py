@@ -34,6 +34,8 @@ TINY = {
         ({"datasets": {"x": {"n_demos": 5}}}, "datasets.x"),
         ({"datasets": {"x": {"preset": "ph", "fraction": 2.0}}}, "datasets.x.fraction"),
         ({"datasets": {"x": {"preset": "ph", "demos": 5}}}, "datasets.x.demos"),
+        ({"datasets": {"x": {"preset": "ph", "heldout_preset": "zz", "heldout_demos": 3}}}, "heldout_preset"),
+        ({"datasets": {"x": {"preset": "ph", "heldout_preset": "mh"}}}, "datasets.x.heldout_preset"),
         ({"config": {"seed": 3}}, "config.seed"),
         ({"config": {"eval_every": "often"}}, "config.eval_every"),
         ({"variants": {"v": {"disc_log_pi": "sometimes"}}}, "disc_log_pi"),
@@ -49,6 +51,21 @@ def test_bad_grids_are_refused_by_field(change, needle):
     with pytest.raises(ConfigError, match=needle) as err:
         grid_from_dict({**TINY, **change}, source="g.toml")
     assert str(err.value).startswith("g.toml: ") and "\n" not in str(err.value)
+
+
+def test_datasets_naming_one_held_out_preset_share_its_files(tmp_path):
+    import h5py
+
+    from phirl_gym.sweep.runner import prepare_datasets
+
+    held = {"heldout_demos": 6, "heldout_preset": "mh"}
+    datasets = {"ph": {"preset": "ph", "n_demos": 3, **held}, "mh": {"preset": "mh", "n_demos": 6, **held}}
+    files = prepare_datasets(grid_from_dict({**TINY, "datasets": datasets}), tmp_path, say=lambda _: None)
+    assert files["ph"].heldout_dataset == files["mh"].heldout_dataset
+    with h5py.File(files["ph"].heldout_dataset) as f:
+        assert "worse" in f["mask"]  # MH's operators, though the dataset is PH
+    with h5py.File(files["ph"].dataset) as f:
+        assert "worse" not in f["mask"]
 
 
 def test_a_bad_grid_file_is_one_line_naming_the_file(tmp_path, capsys):

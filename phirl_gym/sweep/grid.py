@@ -14,6 +14,7 @@ A grid file::
     data_seed = 0
     fraction = 0.1               # share of demos annotated
     heldout_demos = 30           # held-out set (another data seed, every demo annotated) for alignment
+    heldout_preset = "mh"        # optional: the held-out set's preset, if not the dataset's own
 
     [datasets.mine]              # ... or files
     dataset = "data/lift_mh.hdf5"
@@ -39,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from phirl_gym._typecheck import check_types
+from phirl_gym.data.collect import PRESETS
 from phirl_gym.errors import ConfigError
 from phirl_gym.settings import RunConfig
 
@@ -66,6 +68,10 @@ class DatasetSpec:
     heldout_demos: int = 0
     """Demos of a held-out set (same preset, data seed + 1000, all annotated) for ``phirl alignment``; 0:
     none."""
+    heldout_preset: str | None = None
+    """The held-out set's preset, if not the dataset's own: e.g. ``mh`` for a PH dataset, so that every
+    reward is ranked on the same MH-like set of successes and failures. Datasets that name the same
+    held-out preset, size and data seed share its files."""
     dataset: str | None = None
     """An existing robomimic file (instead of a preset)."""
     annotations: str | None = None
@@ -172,8 +178,12 @@ def _dataset(name: str, spec: Any) -> DatasetSpec:
     out = DatasetSpec(**spec)
     if (out.preset is None) == (out.dataset is None):
         raise ConfigError(f"datasets.{name}: give either preset or dataset (with annotations)")
-    if out.preset is not None and out.preset not in ("ph", "mh", "lq"):
-        raise ConfigError(f"datasets.{name}.preset: must be ph, mh or lq, got {out.preset!r}")
+    for key in ("preset", "heldout_preset"):
+        value = getattr(out, key)
+        if value is not None and value not in PRESETS:
+            raise ConfigError(f"datasets.{name}.{key}: must be ph, mh or lq, got {value!r}")
+    if out.heldout_preset is not None and (out.preset is None or not out.heldout_demos):
+        raise ConfigError(f"datasets.{name}.heldout_preset: needs a preset dataset and heldout_demos")
     if not 0.0 < out.fraction <= 1.0:
         raise ConfigError(f"datasets.{name}.fraction: must lie in (0, 1], got {out.fraction}")
     return out

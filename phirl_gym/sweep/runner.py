@@ -21,7 +21,7 @@ from typing import Any
 
 from phirl_gym.checkpoints import POINTER
 from phirl_gym.data import write_atomic
-from phirl_gym.sweep.grid import Cell, DatasetSpec, Grid
+from phirl_gym.sweep.grid import Cell, Grid
 
 #: Data seed offset of a held-out set.
 HELDOUT_SEED_OFFSET = 1000
@@ -40,17 +40,13 @@ class Files:
     heldout_annotations: str | None = None
 
 
-def _collect_and_annotate(
-    env: str, spec: DatasetSpec, stem: Path, n_demos: int | None, seed: int, fraction: float
-):
+def _collect_and_annotate(env: str, preset: str, stem: Path, n_demos: int | None, seed: int, fraction: float):
     from phirl_gym.data.annotate import annotate
     from phirl_gym.data.collect import collect
 
     data, ann = stem.with_suffix(".hdf5"), Path(f"{stem}_annotations.json")
     if not data.exists():
-        collect(
-            env, spec.preset, data, n_demos=n_demos, seed=seed, workers=os.cpu_count() or 1, progress=False
-        )
+        collect(env, preset, data, n_demos=n_demos, seed=seed, workers=os.cpu_count() or 1, progress=False)
     if not ann.exists():
         annotate(data, ann, fraction=fraction, seed=seed, progress=False)
     return str(data), str(ann)
@@ -69,14 +65,16 @@ def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print) 
             continue
         say(f"dataset {name}: {spec.preset}, {spec.n_demos or 'all'} demos, data seed {spec.data_seed}")
         data, ann = _collect_and_annotate(
-            grid.env, spec, folder / name, spec.n_demos, spec.data_seed, spec.fraction
+            grid.env, spec.preset, folder / name, spec.n_demos, spec.data_seed, spec.fraction
         )
         held: tuple[str | None, str | None] = (None, None)
         if spec.heldout_demos:
             seed = spec.data_seed + HELDOUT_SEED_OFFSET
-            held = _collect_and_annotate(
-                grid.env, spec, folder / f"{name}_heldout", spec.heldout_demos, seed, 1.0
-            )
+            stem = f"{name}_heldout"
+            if spec.heldout_preset is not None:
+                stem = f"heldout_{spec.heldout_preset}_{spec.heldout_demos}_seed{seed}"
+            preset = spec.heldout_preset or spec.preset
+            held = _collect_and_annotate(grid.env, preset, folder / stem, spec.heldout_demos, seed, 1.0)
         files[name] = Files(data, ann, *held)
     write_atomic(
         folder / FILES_FILE, json.dumps({k: dataclasses.asdict(v) for k, v in files.items()}, indent=2)
