@@ -8,9 +8,12 @@ robosuite's own reward. Speeds are env steps per wall-clock second between ``--w
 SAC's ``learning_starts``) and the end, so a quiet machine matters; pairs of runs alternate and the
 figures are the medians over ``--repeats`` pairs. ``phirl_share`` is the wall time inside PHIRL's own
 code (the reward wrapper without the env step it wraps, the callback, the replay buffer's relabelling
-without SB3's sampling) over the measured window of the PHIRL run.
+without SB3's sampling) over the measured window of the PHIRL run. Lift's demo use (the clone, the BC
+term, demos in every batch) belongs to SAC, not to PHIRL, and plain SB3 SAC has none, so both runs go
+without it; ``--demo-use`` keeps Lift's in the PHIRL run, to see what a default run costs.
 
 Usage: python benches/bench_lift.py [--json] [--steps N] [--warmup N] [--repeats R] [--threads T]
+    [--serial] [--updates-per-step U] [--demo-use]
 """
 
 from __future__ import annotations
@@ -113,6 +116,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: Lift's)")
     parser.add_argument("--serial", action="store_true", help="gradient steps after the env step")
     parser.add_argument("--updates-per-step", type=float, default=None, help="default: Lift's")
+    parser.add_argument("--demo-use", action="store_true", help="the PHIRL run keeps Lift's demo use")
     args = parser.parse_args()
     result: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -121,6 +125,8 @@ def main() -> None:
             env="lift", dataset=data, annotations=ann, timesteps=args.steps, eval_every=0,
             eval_episodes=1, checkpoint_every=0,
         )  # fmt: skip
+        if not args.demo_use:
+            base = dataclasses.replace(base, bc_steps=0, bc_weight=0.0, demo_batch_fraction=0.0)
         if args.threads is not None:
             base = dataclasses.replace(base, torch_threads=args.threads)
         if args.updates_per_step is not None:
@@ -140,6 +146,7 @@ def main() -> None:
         "updates_per_step": resolved.updates_per_step,
         "torch_threads": resolved.torch_threads,
         "overlap_updates": resolved.overlap_updates,
+        "demo_use": args.demo_use,
         "steps_per_s_sac_env_reward": statistics.median(sac),
         "steps_per_s_phirl": statistics.median(phirl),
         "ratio": statistics.median(p / s for p, s in zip(phirl, sac, strict=True)),

@@ -64,7 +64,9 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
 #: every 1000 steps (20 episodes in lockstep, ~0.03 s); a Lift evaluation costs ~20 s (10 x 300 steps).
 #: PointLift's episodes run the whole horizon, as Lift's do in the paper, with PHIRL's online step every
 #: 2000 steps (docs/experiments.md, section 27), and the policy is paid the potential's level near success
-#: (``f_neg_top``, section 28); Lift's still end at success (not yet measured otherwise).
+#: (``f_neg_top``, section 28); Lift's still end at success (not yet measured otherwise). Lift's SAC
+#: starts from the demos cloned into its actor, keeps them with a BC term of 100 and draws half of every
+#: batch from them: without that SAC undid the clone on every reward tried (sections 29-30).
 DEFAULT_RUN: dict[str, dict[str, Any]] = {
     "pointlift": {
         "update_every": 50,
@@ -78,6 +80,9 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "subproc_envs": False,
         "overlap_updates": False,
         "updates_per_step": 1.0,
+        "demo_batch_fraction": 0.0,
+        "bc_steps": 0,
+        "bc_weight": 0.0,
     },
     "lift": {
         "update_every": 100,
@@ -91,6 +96,9 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "subproc_envs": True,
         "overlap_updates": True,
         "updates_per_step": 0.5,
+        "demo_batch_fraction": 0.5,
+        "bc_steps": 10_000,
+        "bc_weight": 100.0,
     },
 }
 #: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
@@ -106,6 +114,7 @@ DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
     ("pointlift", "ppo"): {"n_steps": 1024, "batch_size": 256, "policy_kwargs": {"net_arch": [64, 64]}},
     ("lift", "sac"): {
         "learning_starts": 1000,
+        "ent_coef": "auto_0.1",
         "policy_kwargs": {"net_arch": [256, 256], "optimizer_kwargs": {"fused": True}},
     },
     ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
@@ -115,6 +124,8 @@ DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
 #: mean squared error was 0.015, 0.017, 0.012 and 0.010 after 2000-8000 steps (docs/experiments.md,
 #: section 29).
 BC_STEPS = 10_000
+#: The demo use only SAC takes, switched off: what PPO resolves these fields' env defaults to.
+_NO_DEMO_USE: dict[str, Any] = {"bc_steps": 0, "bc_weight": 0.0, "demo_batch_fraction": 0.0}
 #: The discriminator's ``log π`` term (RunConfig.disc_log_pi).
 LOG_PI_MODES = ("policy", "alpha", "none")
 #: Loop settings that must be whole numbers of at least this much.
@@ -205,16 +216,17 @@ class RunConfig:
     expert_in_replay: bool = True
     """SAC: put the demonstration transitions into the replay buffer too (as in DAC); their rewards are
     computed at sample time like every other transition."""
-    demo_batch_fraction: float = 0.0
+    demo_batch_fraction: float | None = None
     """SAC with ``expert_in_replay``: share of every SAC batch drawn from the demonstration rows (RLPD's
     symmetric sampling is 0.5); 0: uniform over all rows, where demos are a share that shrinks as the
-    buffer fills."""
-    bc_steps: int = 0
+    buffer fills. Default: the env's (PointLift 0, Lift 0.5; 0 for PPO or without ``expert_in_replay``)."""
+    bc_steps: int | None = None
     """SAC: before training, fit the actor's deterministic action to the demos' (mean squared error) for
-    this many Adam steps (phirl_gym/bc.py): a BC-initialised actor. 0: none."""
-    bc_weight: float = 0.0
+    this many Adam steps (phirl_gym/bc.py): a BC-initialised actor. 0: none. Default: the env's (PointLift
+    0, Lift 10,000; 0 for PPO)."""
+    bc_weight: float | None = None
     """SAC: add this times the actor's mean squared error on a demo batch to every actor update
-    (phirl_gym/bc.py, as TD3+BC); 0: none."""
+    (phirl_gym/bc.py, as TD3+BC); 0: none. Default: the env's (PointLift 0, Lift 100; 0 for PPO)."""
     bc_q_filter: bool = False
     """SAC with ``bc_weight``: count a demo's error only where the critic values the demo's action above
     the actor's (the Q filter of Nair et al., 2018): the learned reward, through the critic, decides
@@ -297,6 +309,10 @@ class RunConfig:
         """
         self._check_choices()
         loop = {name: value for name, value in DEFAULT_RUN[self.env].items() if getattr(self, name) is None}
+        if self.algo != "sac":  # no actor to clone into, no replay buffer to draw demos from
+            loop.update({name: off for name, off in _NO_DEMO_USE.items() if getattr(self, name) is None})
+        if not self.expert_in_replay and self.demo_batch_fraction is None:
+            loop["demo_batch_fraction"] = 0.0
         if self.method == "dense" and self.terminate_on_success is None:
             loop["terminate_on_success"] = False  # ending at success would forfeit the steps' dense reward
         if self.hold_success is None:  # held states only where episodes run on past success
@@ -352,7 +368,7 @@ class RunConfig:
         if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0.0 < rate <= 1.0:
             raise ConfigError(f"policy_reward_rate must be a number in (0, 1], got {rate!r}")
         for name in ("bc_weight", "demo_batch_fraction"):
-            value = getattr(self, name)
+            value = getattr(resolved, name)
             top = 1.0 if name == "demo_batch_fraction" else math.inf
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= top:
                 raise ConfigError(f"{name} must be a number in [0, {top:g}], got {value!r}")

@@ -370,6 +370,21 @@ def test_the_update_to_data_ratio_becomes_sac_s_schedule(n_envs, rate, schedule)
     assert config(n_envs=n_envs, updates_per_step=rate).resolved().sac_schedule() == schedule
 
 
+def test_lift_s_sac_starts_from_the_clone_and_keeps_it_where_ppo_takes_no_demos():
+    def demo_use(run):
+        return run.bc_steps, run.bc_weight, run.demo_batch_fraction
+
+    lift = config(env="lift").resolved()
+    assert demo_use(lift) == (10_000, 100.0, 0.5) and lift.algo_kwargs["ent_coef"] == "auto_0.1"
+    assert demo_use(config().resolved()) == (0, 0.0, 0.0)
+    ppo = config(env="lift", algo="ppo")
+    assert demo_use(ppo.resolved()) == (0, 0.0, 0.0)
+    ppo.validate()  # Lift's demo defaults are SAC's: PPO on Lift's defaults is not refused
+    config(env="lift", expert_in_replay=False).validate()
+    assert config(env="lift", expert_in_replay=False).resolved().demo_batch_fraction == 0.0
+    assert demo_use(config(env="lift", bc_weight=3.0).resolved()) == (10_000, 3.0, 0.5)
+
+
 def test_lift_steps_two_envs_in_their_own_processes_and_trains_while_they_step():
     run = config(env="lift").resolved()
     assert (run.n_envs, run.subproc_envs, run.overlap_updates, run.updates_per_step) == (2, True, True, 0.5)
