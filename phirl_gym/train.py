@@ -278,8 +278,9 @@ def _learn(
 
 
 def _write_outputs(run: Run, run_dir: Path) -> None:
-    run.trainer.reward_net().save(run_dir / REWARD_FILE)
-    run.trainer.save(run_dir / "trainer.safetensors")
+    if run.config.method != "dense":  # dense SAC trains no reward: its untrained net would be no result
+        run.trainer.reward_net().save(run_dir / REWARD_FILE)
+        run.trainer.save(run_dir / "trainer.safetensors")
     _save_policy(run.model, run_dir)
     write_csv(run_dir / "metrics.csv", run.phirl.history)
 

@@ -128,3 +128,15 @@ def test_a_cloned_actor_explores_with_the_clone_s_std_not_sb3_s_initial_one():
     with torch.no_grad():
         _, log_std, _ = model.actor.get_action_dist_params(torch.as_tensor(expert.obs))
     np.testing.assert_allclose(log_std.exp().numpy(), CLONE_STD, rtol=0.2)
+
+
+def test_a_dense_run_leaves_no_reward_to_rank_and_its_sweep_cell_finishes(tiny_data, tmp_path):
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.sweep.runner import Files, run_cell
+
+    data, ann = tiny_data
+    config = RunConfig(env="pointlift", dataset=str(data), method="dense", timesteps=300, eval_every=0)
+    files = Files(str(data), str(ann), str(data), str(ann))  # a held-out set: PHIRL's cells get ranked
+    result = run_cell(config.resolved().__dict__, str(tmp_path / "dense"), 2, files)
+    assert not (tmp_path / "dense" / "reward.safetensors").exists()
+    assert "alignment" not in result and (tmp_path / "dense" / "cell.json").exists()
