@@ -34,6 +34,7 @@ GRIDS = {
     "pointlift_whole_mh10": ("phirl", "airl"),
     "pointlift_top": ("phirl", "airl"),
     "pointlift_top_mh10": ("phirl", "airl"),
+    "lift": ("phirl", "airl", "bc", "dense"),
 }
 #: Set per machine: the data files.
 NOT_COMPARED = {"dataset", "annotations"}
