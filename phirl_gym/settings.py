@@ -420,8 +420,6 @@ class RunConfig:
         for name in ("bc_steps", "bc_weight", "bc_q_filter", "critic_warmup_steps", "demo_batch_fraction"):
             if getattr(resolved, name) and resolved.algo != "sac":
                 raise ConfigError(f"{name}: only SAC's actor and replay buffer take demos this way")
-        if not isinstance(resolved.bc_q_filter, bool):
-            raise ConfigError(f"bc_q_filter must be true or false, got {resolved.bc_q_filter!r}")
         if resolved.bc_q_filter and not resolved.bc_weight:
             raise ConfigError("bc_q_filter: filters the BC term; set bc_weight above 0")
         if resolved.demo_batch_fraction and not resolved.expert_in_replay:

@@ -348,7 +348,6 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
         ({"demo_batch_fraction": 1.5}, "demo_batch_fraction"),
         ({"algo": "ppo", "bc_weight": 1.0}, "bc_weight"),
         ({"bc_q_filter": True}, "bc_q_filter"),
-        ({"bc_q_filter": "yes", "bc_weight": 1.0}, "bc_q_filter"),
         ({"critic_warmup_steps": -1}, "critic_warmup_steps"),
         ({"algo": "ppo", "critic_warmup_steps": 10}, "critic_warmup_steps"),
         ({"expert_in_replay": False, "demo_batch_fraction": 0.5}, "demo_batch_fraction"),
@@ -361,6 +360,11 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
 def test_invalid_throughput_and_demo_settings_are_refused_by_name(fields, word):
     with pytest.raises(ConfigError, match=word):
         config(**fields).validate()
+
+
+def test_a_q_filter_that_is_not_true_or_false_is_refused_by_name():
+    with pytest.raises(ConfigError, match="bc_q_filter"):  # the type check every config file goes through
+        RunConfig.from_dict({"dataset": "d.hdf5", "bc_q_filter": "yes", "bc_weight": 1.0})
 
 
 @pytest.mark.parametrize(
