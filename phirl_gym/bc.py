@@ -10,6 +10,9 @@
   optimiser steps. SB3's own loss and schedule are untouched. With ``q_filter`` (``RunConfig.bc_q_filter``)
   only the demo actions the critic values above the actor's own count (Nair et al., 2018), so the
   learned reward decides where the demos are followed.
+- :func:`rank_demos`: every demo scored by the progress per step PHIRL's warmed-up potential sees it
+  make (the warm-up fits ``h`` to the annotated demos' progress): with ``RunConfig.bc_keep`` < 1 the
+  clone and the BC term use only the best-ranked share, the operators who get the task done quickly.
 - :func:`hold_actor`: the actor's optimiser skips its steps for the first gradient steps of training
   (``RunConfig.critic_warmup_steps``), so that the critic learns the clone's values before the actor
   follows the critic.
@@ -25,7 +28,8 @@ import numpy as np
 import torch
 from stable_baselines3 import SAC
 
-from phirl_gym.expert import ExpertData
+from phirl_gym._core import Trainer
+from phirl_gym.expert import Demonstrations, ExpertData
 
 #: The std (before the tanh) a cloned actor explores with: about what SAC's default target entropy of
 #: ``-dim(A)`` asks for (a Gaussian's entropy is ``-1`` per dimension at ``σ ≈ 0.09``).
@@ -126,6 +130,23 @@ class BCTerm:
         return self._step(*args, **kwargs)
 
 
+def rank_demos(demos: Demonstrations, trainer: Trainer) -> list[tuple[str, float]]:
+    """Every demo's name and score, highest first: ``(h(last state) − h(first state)) / actions``.
+
+    After PHIRL's warm-up (``RunConfig.shape_warmup``) the potential ``h`` follows the annotated demos'
+    progress, so the score is the progress per step the reward sees each demo make: a failed demo gains
+    little, a hesitant one gains it slowly. Ties keep the dataset's order.
+    """
+    dataset = demos.dataset
+    firsts = np.stack([dataset.flat_obs(d, demos.obs_keys)[0] for d in dataset.demos])
+    lasts = np.stack([dataset.flat_next_obs(d, demos.obs_keys)[-1] for d in dataset.demos])
+    lengths = np.array([d.num_samples for d in dataset.demos], np.float32)
+    gains = trainer.potential(lasts.astype(np.float32)) - trainer.potential(firsts.astype(np.float32))
+    scores = gains / lengths
+    order = np.argsort(-scores, kind="stable")
+    return [(dataset.demos[i].name, float(scores[i])) for i in order]
+
+
 def hold_actor(model: SAC, updates: int) -> None:
     """Make the actor's optimiser skip its steps while SAC has made fewer than ``updates`` gradient steps.
 
@@ -141,4 +162,4 @@ def hold_actor(model: SAC, updates: int) -> None:
     optimizer.step = held_step  # type: ignore[method-assign]
 
 
-__all__ = ["BCTerm", "clone", "hold_actor"]
+__all__ = ["BCTerm", "clone", "hold_actor", "rank_demos"]

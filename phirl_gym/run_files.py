@@ -16,6 +16,9 @@ REWARD_FILE = "reward.safetensors"
 #: SAC's final actor alone (its weights, no critic or optimiser state: ~1/10 of ``policy.zip``), which
 #: ``phirl evaluate`` plays when ``policy.zip`` is not there (published results keep only this).
 ACTOR_FILE = "actor.safetensors"
+#: The demos a run's behaviour cloning uses when ``bc_keep`` < 1: every demo's name and score under the
+#: warmed-up reward, best first, and which were kept (a resumed run reads its choice back from here).
+BC_DEMOS_FILE = "bc_demos.json"
 
 
 def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
@@ -55,4 +58,4 @@ def run_choice(
     return value
 
 
-__all__ = ["CONFIG_FILE", "REWARD_FILE", "read_run_config", "run_choice"]
+__all__ = ["ACTOR_FILE", "BC_DEMOS_FILE", "CONFIG_FILE", "REWARD_FILE", "read_run_config", "run_choice"]

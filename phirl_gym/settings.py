@@ -83,6 +83,8 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "demo_batch_fraction": 0.0,
         "bc_steps": 0,
         "bc_weight": 0.0,
+        "shape_warmup": 0,
+        "bc_keep": 1.0,
     },
     "lift": {
         "update_every": 100,
@@ -99,6 +101,8 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "demo_batch_fraction": 0.5,
         "bc_steps": 10_000,
         "bc_weight": 100.0,
+        "shape_warmup": 200,
+        "bc_keep": 0.5,
     },
 }
 #: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
@@ -125,7 +129,12 @@ DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
 #: section 29).
 BC_STEPS = 10_000
 #: The demo use only SAC takes, switched off: what PPO resolves these fields' env defaults to.
-_NO_DEMO_USE: dict[str, Any] = {"bc_steps": 0, "bc_weight": 0.0, "demo_batch_fraction": 0.0}
+_NO_DEMO_USE: dict[str, Any] = {"bc_steps": 0, "bc_weight": 0.0, "demo_batch_fraction": 0.0, "bc_keep": 1.0}
+#: A run that ranks no demos (``bc_keep``) and needs no warm-up for it.
+_NO_RANKING: dict[str, Any] = {"shape_warmup": 0, "bc_keep": 1.0}
+#: Run fields whose stored value, when a run's ``config.json`` lacks them, is the one that applied before
+#: they existed (not the env's current default).
+_LEGACY_RUN: dict[str, Any] = {"bc_keep": 1.0}
 #: The discriminator's ``log π`` term (RunConfig.disc_log_pi).
 LOG_PI_MODES = ("policy", "alpha", "none")
 #: Loop settings that must be whole numbers of at least this much.
@@ -231,6 +240,14 @@ class RunConfig:
     """SAC with ``bc_weight``: count a demo's error only where the critic values the demo's action above
     the actor's (the Q filter of Nair et al., 2018): the learned reward, through the critic, decides
     which demo actions the actor keeps."""
+    bc_keep: float | None = None
+    """PHIRL with ``shape_warmup``, SAC with ``bc_steps`` or ``bc_weight``: clone (and keep with the BC
+    term) only this share of the demos, those the warmed-up potential sees gain the most progress per
+    step (phirl_gym/bc.py; the run's ``bc_demos.json`` lists the ranking). The replay buffer and the
+    discriminator still get every demo. 1: every demo. Default: the env's (PointLift 1, Lift 0.5); 1
+    for PPO, without a warm-up or a BC step, and for every other method: AIRL and dense SAC have no
+    progress labels, and BC alone (``method = "bc"``) ranks the demos only when ``shape_warmup`` and this
+    are set (the BC baseline of the ranked demos)."""
     critic_warmup_steps: int = 0
     """SAC: the first this many gradient steps train the critic only; the actor (the clone, with
     ``bc_steps``) is held, so that it follows a critic that has learned its values, not a random one."""
@@ -281,9 +298,11 @@ class RunConfig:
     success signal then tells the policy where the task ends, which a constant reward can exploit
     (docs/experiments.md, section 5). Default: the env's (PointLift no, Lift yes), but no for method
     ``dense``, whose positive dense reward would make ending the episode at success a loss."""
-    shape_warmup: int = 0
+    shape_warmup: int | None = None
     """PHIRL: shaping steps on the annotated demos before training starts (their states first set the
-    observation normaliser), so the policy's first rewards already follow progress; 0: none."""
+    observation normaliser), so the policy's first rewards already follow progress, and ``bc_keep`` can
+    rank the demos; 0: none. Default: the env's (PointLift 0, Lift 200); 0 for every other method (BC
+    alone warms a reward up only to rank its demos, ``bc_keep``)."""
     online_every: int | None = None
     """PHIRL's optional online step (Algorithm 1, line 10): every this many env steps the policy plays
     ``online_rollouts`` episodes in a separate env, simulated annotators label them from the env's oracle
@@ -317,8 +336,16 @@ class RunConfig:
             loop["terminate_on_success"] = False  # ending at success would forfeit the steps' dense reward
         if self.hold_success is None:  # held states only where episodes run on past success
             loop["hold_success"] = not loop.get("terminate_on_success", self.terminate_on_success)
-        if self.method != "phirl":  # nothing to annotate for: one grid can set the step for every method
+        if self.method != "phirl":  # no reward to label for: one grid can set the step for every method
             loop["online_every"] = 0
+        if self.method in ("airl", "dense"):  # no progress labels to warm up on or rank the demos by
+            loop.update(shape_warmup=0, bc_keep=1.0)
+        if self.method == "bc":  # BC alone clones every demo unless asked to rank them
+            loop.update({name: off for name, off in _NO_RANKING.items() if getattr(self, name) is None})
+        merged = {**self.__dict__, **loop}
+        clones = merged["bc_steps"] or merged["bc_weight"]
+        if self.bc_keep is None and not (merged["shape_warmup"] and clones):
+            loop["bc_keep"] = 1.0  # nothing ranked the demos, or nothing clones them
         if self.method == "bc" and not self.bc_steps:
             loop["bc_steps"] = BC_STEPS
         if self.method == "dense" and self.reward is None:
@@ -379,16 +406,16 @@ class RunConfig:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:
             raise ConfigError("method phirl needs progress annotations (--annotations)")
+        if resolved.bc_keep < 1 and not self.annotations:
+            raise ConfigError(
+                "bc_keep: the demos are ranked by a reward fitted to progress labels; set annotations"
+            )
         if resolved.hold_success and resolved.terminate_on_success:
             raise ConfigError(
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
         if (resolved.reward == ENV_REWARD) != (self.method == "dense"):
             raise ConfigError(f"reward: {ENV_REWARD!r} is method dense's reward and no other method's")
-        if self.method != "phirl" and self.shape_warmup:
-            raise ConfigError(
-                f"shape_warmup: the warm-up fits PHIRL's progress shaping; {self.method.upper()} has none"
-            )
         self._check_online_demos()
 
     def sac_schedule(self) -> tuple[int, int]:
@@ -420,6 +447,18 @@ class RunConfig:
         for name in ("bc_steps", "bc_weight", "bc_q_filter", "critic_warmup_steps", "demo_batch_fraction"):
             if getattr(resolved, name) and resolved.algo != "sac":
                 raise ConfigError(f"{name}: only SAC's actor and replay buffer take demos this way")
+        keep = resolved.bc_keep
+        if isinstance(keep, bool) or not isinstance(keep, int | float) or not 0.0 < keep <= 1.0:
+            raise ConfigError(f"bc_keep must be a number in (0, 1], got {keep!r}")
+        if keep < 1 and not (resolved.bc_steps or resolved.bc_weight):
+            raise ConfigError(
+                "bc_keep: chooses the demos behaviour cloning uses; set bc_steps or bc_weight above 0"
+            )
+        if keep < 1 and not resolved.shape_warmup:
+            raise ConfigError(
+                "bc_keep: ranks the demos by PHIRL's reward after its progress warm-up; "
+                "set shape_warmup above 0"
+            )
         if resolved.bc_q_filter and not resolved.bc_weight:
             raise ConfigError("bc_q_filter: filters the BC term; set bc_weight above 0")
         if resolved.demo_batch_fraction and not resolved.expert_in_replay:
@@ -484,10 +523,12 @@ class RunConfig:
     def from_stored(cls, data: dict[str, Any]) -> RunConfig:
         """Build from a run's stored ``config.json``.
 
-        It was resolved when written, so a trainer field it lacks was added later: the field takes the
-        value that applied before it existed (TrainerConfig's own default), not the env's current default,
-        and a resume then sees that the run was trained otherwise.
+        It was resolved when written, so a field it lacks was added later: the field takes the value that
+        applied before it existed (TrainerConfig's own default for a trainer field, ``_LEGACY_RUN``'s for a
+        run field), not the env's current default, and a resume then sees that the run was trained
+        otherwise.
         """
+        data = {**{k: v for k, v in _LEGACY_RUN.items() if k not in data}, **data}
         trainer = data.get("trainer") or {}
         if trainer:
             missing = [f for f in dataclasses.fields(TrainerConfig) if f.name not in trainer]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import io
+import json
 import os
 import time
 from collections.abc import Callable
@@ -54,7 +55,7 @@ from phirl_gym.periodic import (
 )
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
-from phirl_gym.run_files import ACTOR_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
+from phirl_gym.run_files import ACTOR_FILE, BC_DEMOS_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.settings import RunConfig
 from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
 
@@ -222,6 +223,7 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         trainer.add_annotated_demos(online, online=True)
     if checkpoint is None and config.shape_warmup > 0:
         trainer.warm_up(config.shape_warmup)
+    cloned = _cloned_demos(config, run_dir, demos, trainer, checkpoint is None, load)
     keep = config.keep_terminal_potential
     overlap = TrainWhileStepping(make_env(config)) if config.overlap_updates else None
     venv = make_env(config) if overlap is None else overlap
@@ -238,7 +240,7 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         if config.algo == "sac" and config.expert_in_replay:
             model.replay_buffer.add_expert(demos.expert)
         if config.bc_steps > 0:
-            bc.clone(model, demos.expert, config.bc_steps, seed=config.seed)  # type: ignore[arg-type]
+            bc.clone(model, cloned, config.bc_steps, seed=config.seed)  # type: ignore[arg-type]
     else:
         model = checkpoint.load_model(SAC if config.algo == "sac" else PPO, env)
     if config.algo == "sac":
@@ -246,7 +248,7 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         if config.bc_weight > 0:
             stateful["bc"] = bc.BCTerm(
                 model,  # type: ignore[arg-type]
-                demos.expert,
+                cloned,
                 config.bc_weight,
                 config.bc_q_filter,
                 seed=config.seed,
@@ -258,6 +260,51 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     if overlap is not None:
         overlap.attach(model, *config.sac_schedule())  # type: ignore[arg-type]
     return Run(config, trainer, env, model, phirl, evals, stateful)
+
+
+def _cloned_demos(
+    config: RunConfig,
+    run_dir: Path,
+    demos: Demonstrations,
+    trainer: Trainer,
+    fresh: bool,
+    load: dict[str, Any],
+) -> ExpertData:
+    """The transitions BC clones and keeps: every demo's, or with ``bc_keep`` < 1 the best-ranked share's.
+
+    A fresh run ranks the demos with its warmed-up reward and writes the ranking to ``bc_demos.json``; a
+    resumed one reads its choice back from there, since its trainer has moved on since.
+    """
+    if config.bc_keep >= 1:
+        return demos.expert
+    path = run_dir / BC_DEMOS_FILE
+    if fresh:
+        ranking = bc.rank_demos(demos, trainer)
+        kept = [name for name, _ in ranking[: max(1, round(config.bc_keep * len(ranking)))]]
+        scores = [{"demo": name, "score": score} for name, score in ranking]
+        write_atomic(path, json.dumps({"kept": kept, "ranking": scores}, indent=2))
+    else:
+        kept = _read_kept(path, demos)
+    names = set(kept)
+    subset = dataclasses.replace(demos.dataset, demos=[d for d in demos.dataset.demos if d.name in names])
+    return ExpertData.from_dataset(subset, demos.obs_keys, **load)
+
+
+def _read_kept(path: Path, demos: Demonstrations) -> list[str]:
+    """The ``kept`` demo names of a run's ``bc_demos.json``, each a demo of the run's dataset.
+
+    Raises:
+        ConfigError: The file is missing or unreadable, or ``kept`` is not a non-empty list of its demos.
+    """
+    try:
+        kept = json.loads(path.read_text()).get("kept")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError) as err:
+        message = f"{path}: unreadable, so the resumed run cannot tell which demos to clone ({err})"
+        raise ConfigError(message) from None
+    known = set(demos.dataset.names)
+    if not isinstance(kept, list) or not kept or not all(isinstance(n, str) and n in known for n in kept):
+        raise ConfigError(f"{path}: kept must be a non-empty list of demo names of {demos.dataset.path}")
+    return kept
 
 
 def _learn(
@@ -295,12 +342,23 @@ def _save_policy(model: BaseAlgorithm, run_dir: Path) -> None:
 
 
 def _train_bc(config: RunConfig, run_dir: Path) -> None:
-    """The BC baseline: clone the demos into a fresh SAC actor, evaluate it once, save it as the policy."""
-    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, None, config.filter_key)
+    """The BC baseline: clone the demos into a fresh SAC actor, evaluate it once, save it as the policy.
+
+    With ``bc_keep`` < 1 only the best-ranked share is cloned, ranked as PHIRL's run of the seed ranks it.
+    """
+    ranked = config.bc_keep < 1
+    annotations = config.annotations if ranked else None
+    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, annotations, config.filter_key)
+    cloned = demos.expert
+    if ranked:  # the demos PHIRL's run of this seed would clone: ranked by the same warmed-up reward
+        trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
+        trainer.add_annotated_demos(demos.annotated)
+        trainer.warm_up(config.shape_warmup)
+        cloned = _cloned_demos(config, run_dir, demos, trainer, fresh=True, load={})
     env = make_eval_env(config)
     model = SAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
     start = time.perf_counter()
-    bc.clone(model, demos.expert, config.bc_steps, seed=config.seed)
+    bc.clone(model, cloned, config.bc_steps, seed=config.seed)
     result = evaluate_policy(model, env, config.eval_episodes, seed=config.seed + EVAL_SEED_OFFSET)
     env.close()
     row = {

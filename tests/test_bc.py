@@ -1,6 +1,9 @@
 """Behaviour cloning into SAC's actor: before training (the BC baseline, BC-init) and beside SAC's loss."""
 
+import json
+
 import numpy as np
+import pytest
 import torch
 from stable_baselines3 import SAC
 
@@ -140,3 +143,81 @@ def test_a_dense_run_leaves_no_reward_to_rank_and_its_sweep_cell_finishes(tiny_d
     result = run_cell(config.resolved().__dict__, str(tmp_path / "dense"), 2, files)
     assert not (tmp_path / "dense" / "reward.safetensors").exists()
     assert "alignment" not in result and (tmp_path / "dense" / "cell.json").exists()
+
+
+class _SumPotential:
+    """A stand-in trainer whose potential is the sum of a state's values."""
+
+    def potential(self, states):
+        return np.asarray(states).sum(1)
+
+
+def test_demos_rank_by_the_potential_they_gain_per_step_highest_first(tiny_data):
+    from phirl_gym.bc import rank_demos
+    from phirl_gym.expert import load_demonstrations
+
+    demos = load_demonstrations("phirl_gym/PointLift-v0", tiny_data[0])
+    ranking = rank_demos(demos, _SumPotential())
+    rate = {}
+    for d in demos.dataset.demos:
+        first = demos.dataset.flat_obs(d, demos.obs_keys)[0].sum()
+        last = demos.dataset.flat_next_obs(d, demos.obs_keys)[-1].sum()
+        rate[d.name] = (last - first) / len(d.actions)
+    scores = [score for _, score in ranking]
+    assert sorted(name for name, _ in ranking) == sorted(rate) and scores == sorted(scores, reverse=True)
+    np.testing.assert_allclose(scores, [rate[name] for name, _ in ranking], rtol=1e-4, atol=1e-8)
+    assert np.ptp(scores) > 0.01  # the demos do differ, so the order is a real one
+
+
+def test_bc_keep_clones_the_best_ranked_demos_and_a_resume_reads_its_choice_back(tiny_data, tmp_path):
+    from phirl_gym.errors import ConfigError
+    from phirl_gym.expert import load_demonstrations
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import _build, resolve, train
+
+    data, ann = tiny_data
+    fields = {
+        "env": "pointlift", "dataset": str(data), "annotations": str(ann), "timesteps": 400,
+        "eval_every": 0, "checkpoint_every": 200, "bc_steps": 50, "bc_weight": 1.0, "shape_warmup": 20,
+        "bc_keep": 0.5,
+    }  # fmt: skip
+    run = train(RunConfig.from_dict({**fields, "timesteps": 300}), tmp_path / "run", progress=False)
+    chosen = json.loads((run / "bc_demos.json").read_text())
+    scores = [row["score"] for row in chosen["ranking"]]
+    assert len(chosen["kept"]) == 6 and scores == sorted(scores, reverse=True)
+    assert chosen["kept"] == [row["demo"] for row in chosen["ranking"][:6]]
+
+    dataset = load_demonstrations("phirl_gym/PointLift-v0", data).dataset
+    states = {d.name: dataset.flat_obs(d, dataset.obs_keys) for d in dataset.demos}
+    (tmp_path / "fresh").mkdir()
+    built = _build(resolve(RunConfig.from_dict(fields)), tmp_path / "fresh", None)
+    cloned = built.stateful["bc"].batches.obs.numpy()
+    kept_rows = np.concatenate([states[name] for name in chosen["kept"]] + [built.phirl.expert.next_obs])
+    assert all((kept_rows == row).all(1).any() for row in cloned[:: max(1, len(cloned) // 50)])
+    dropped = [states[row["demo"]][0] for row in chosen["ranking"][6:]]
+    assert not any((cloned == first).all(1).any() for first in dropped)
+    built.env.close()
+
+    stored = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**stored, "timesteps": 400}))
+    (run / "bc_demos.json").write_text(json.dumps({**chosen, "kept": ["demo_999"]}))
+    with pytest.raises(ConfigError, match=r"bc_demos\.json: kept"):
+        train(RunConfig.from_dict(fields), run, resume=True, progress=False)
+    (run / "bc_demos.json").write_text(json.dumps(chosen))
+    train(RunConfig.from_dict(fields), run, resume=True, progress=False)
+    assert json.loads((run / "bc_demos.json").read_text()) == chosen
+
+
+def test_bc_of_the_ranked_demos_clones_those_phirl_s_run_of_the_seed_clones(tiny_data, tmp_path):
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import _build, resolve, train
+
+    data, ann = tiny_data
+    ranked = {"dataset": str(data), "annotations": str(ann), "shape_warmup": 20, "bc_keep": 0.25, "seed": 3}
+    bc_run = RunConfig.from_dict({**ranked, "method": "bc", "bc_steps": 50, "eval_episodes": 2})
+    train(bc_run, tmp_path / "bc", progress=False)
+    phirl_run = resolve(RunConfig.from_dict({**ranked, "bc_steps": 50}))
+    (tmp_path / "phirl").mkdir()
+    _build(phirl_run, tmp_path / "phirl", None).env.close()
+    kept = [json.loads((tmp_path / run / "bc_demos.json").read_text())["kept"] for run in ("bc", "phirl")]
+    assert len(kept[0]) == 3 and kept[0] == kept[1]

@@ -59,7 +59,6 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
         ({"online_rollouts": 0}, "online_rollouts"),
         ({"hold_success": True, "terminate_on_success": True}, "hold_success"),
         ({"shape_warmup": -1}, "shape_warmup"),
-        ({"method": "airl", "shape_warmup": 10}, "shape_warmup"),
         ({"disc_log_pi_floor": float("nan")}, "disc_log_pi_floor"),
         ({"policy_reward_rate": 0.0}, "policy_reward_rate"),
         ({"policy_reward_rate": 1.5}, "policy_reward_rate"),
@@ -350,6 +349,12 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
         ({"bc_q_filter": True}, "bc_q_filter"),
         ({"critic_warmup_steps": -1}, "critic_warmup_steps"),
         ({"algo": "ppo", "critic_warmup_steps": 10}, "critic_warmup_steps"),
+        ({"bc_keep": 0.0}, "bc_keep"),
+        ({"bc_keep": 1.5}, "bc_keep"),
+        ({"bc_keep": 0.5, "shape_warmup": 10}, "bc_keep: chooses"),
+        ({"bc_keep": 0.5, "bc_steps": 10}, "bc_keep: ranks"),
+        ({"bc_keep": True, "bc_steps": 10, "shape_warmup": 10}, "bc_keep"),
+        ({"method": "bc", "annotations": None, "bc_keep": 0.5, "shape_warmup": 10}, "set annotations"),
         ({"expert_in_replay": False, "demo_batch_fraction": 0.5}, "demo_batch_fraction"),
         ({"reward": "env"}, "method dense"),
         ({"method": "dense", "reward": "f"}, "method dense"),
@@ -387,6 +392,26 @@ def test_lift_s_sac_starts_from_the_clone_and_keeps_it_where_ppo_takes_no_demos(
     config(env="lift", expert_in_replay=False).validate()
     assert config(env="lift", expert_in_replay=False).resolved().demo_batch_fraction == 0.0
     assert demo_use(config(env="lift", bc_weight=3.0).resolved()) == (10_000, 3.0, 0.5)
+
+
+def test_lift_s_phirl_clones_the_demos_its_warmed_up_reward_ranks_best_and_no_other_method_ranks():
+    def ranking(run):
+        return run.shape_warmup, run.bc_keep
+
+    assert ranking(config(env="lift").resolved()) == (200, 0.5)
+    assert ranking(config().resolved()) == (0, 1.0)
+    for other in ("airl", "dense"):  # no progress labels: a grid's setting resolves away
+        run = config(env="lift", method=other, shape_warmup=50, bc_keep=0.3)
+        run.validate()
+        assert ranking(run.resolved()) == (0, 1.0)
+    assert ranking(config(env="lift", method="bc").resolved()) == (0, 1.0)  # the plain BC baseline
+    assert ranking(config(env="lift", method="bc", shape_warmup=50, bc_keep=0.3).resolved()) == (50, 0.3)
+    assert ranking(config(env="lift", shape_warmup=0).resolved()) == (0, 1.0)  # nothing ranked them
+    assert ranking(config(env="lift", bc_steps=0, bc_weight=0.0).resolved()) == (200, 1.0)  # none cloned
+    assert ranking(config(env="lift", algo="ppo").resolved()) == (200, 1.0)
+    stored = json.loads(config(env="lift").resolved().to_json())
+    del stored["bc_keep"]  # a run stored before the setting existed cloned every demo
+    assert RunConfig.from_stored(stored).resolved().bc_keep == 1.0
 
 
 def test_lift_steps_two_envs_in_their_own_processes_and_trains_while_they_step():
