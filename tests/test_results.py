@@ -35,6 +35,7 @@ GRIDS = {
     "pointlift_top": ("phirl", "airl"),
     "pointlift_top_mh10": ("phirl", "airl"),
     "lift": ("phirl", "airl", "bc", "dense"),
+    "lift_whole": ("phirl", "airl"),
 }
 #: Set per machine: the data files.
 NOT_COMPARED = {"dataset", "annotations"}
