@@ -189,10 +189,11 @@ def test_bc_keep_clones_the_best_ranked_demos_and_a_resume_reads_its_choice_back
 
     dataset = load_demonstrations("phirl_gym/PointLift-v0", data).dataset
     states = {d.name: dataset.flat_obs(d, dataset.obs_keys) for d in dataset.demos}
+    ends = {d.name: dataset.flat_next_obs(d, dataset.obs_keys)[-1:] for d in dataset.demos}  # held states
     (tmp_path / "fresh").mkdir()
     built = _build(resolve(RunConfig.from_dict(fields)), tmp_path / "fresh", None)
     cloned = built.stateful["bc"].batches.obs.numpy()
-    kept_rows = np.concatenate([states[name] for name in chosen["kept"]] + [built.phirl.expert.next_obs])
+    kept_rows = np.concatenate([np.concatenate([states[n], ends[n]]) for n in chosen["kept"]])
     assert all((kept_rows == row).all(1).any() for row in cloned[:: max(1, len(cloned) // 50)])
     dropped = [states[row["demo"]][0] for row in chosen["ranking"][6:]]
     assert not any((cloned == first).all(1).any() for first in dropped)

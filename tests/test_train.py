@@ -394,7 +394,7 @@ def test_lift_s_sac_starts_from_the_clone_and_keeps_it_where_ppo_takes_no_demos(
     assert demo_use(config(env="lift", bc_weight=3.0).resolved()) == (10_000, 3.0, 0.5)
 
 
-def test_lift_s_phirl_clones_the_demos_its_warmed_up_reward_ranks_best_and_no_other_method_ranks():
+def test_lift_s_phirl_clones_the_demos_its_warmed_up_reward_ranks_best_and_bc_only_when_asked():
     def ranking(run):
         return run.shape_warmup, run.bc_keep
 
