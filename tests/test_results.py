@@ -36,6 +36,7 @@ GRIDS = {
     "pointlift_top_mh10": ("phirl", "airl"),
     "lift": ("phirl", "airl", "bc", "dense"),
     "lift_whole": ("phirl", "airl"),
+    "lift_bc_ranked": ("bc",),
 }
 #: Set per machine: the data files.
 NOT_COMPARED = {"dataset", "annotations"}
