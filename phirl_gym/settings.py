@@ -27,8 +27,8 @@ from phirl_gym.wrappers import ENV_REWARD, REWARD_KINDS
 #: discriminator's confidence (label smoothing 0.2), penalise its slope (gradient penalty 1) and leave
 #: PHIRL's potential ``h`` to progress, out of the discriminator's logit (docs/experiments.md, sections
 #: 9-16; Lift's are not yet measured). PointLift fits ``h`` across demos at κ 20 and three times that
-#: scale, decayed (section 26), and pays its level at weight 0.25 above the threshold ``level_from`` 0.8
-#: sets (reward ``f_neg_top``, section 28).
+#: scale, decayed (section 26). Both pay the potential's level at weight 0.25 above the threshold
+#: ``level_from`` 0.8 sets (reward ``f_neg_top``; sections 28 and 32).
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
         "hidden": (64, 64),
@@ -58,13 +58,15 @@ DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
         "grad_penalty": 1.0,
         "disc_trains_potential": False,
         "disc_sees_potential": False,
+        "level_weight": 0.25,
     },
 }
 #: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
 #: every 1000 steps (20 episodes in lockstep, ~0.03 s); a Lift evaluation costs ~20 s (10 x 300 steps).
 #: PointLift's episodes run the whole horizon, as Lift's do in the paper, with PHIRL's online step every
 #: 2000 steps (docs/experiments.md, section 27), and the policy is paid the potential's level near success
-#: (``f_neg_top``, section 28); Lift's still end at success (not yet measured otherwise). Lift's SAC
+#: (``f_neg_top``, section 28). So do Lift's, without the online step: ending at success never taught the
+#: policy to hold the cube, which robosuite's dense reward of an evaluation pays (section 32). Lift's SAC
 #: starts from the demos cloned into its actor, keeps them with a BC term of 100 and draws half of every
 #: batch from them: without that SAC undid the clone on every reward tried (sections 29-30).
 DEFAULT_RUN: dict[str, dict[str, Any]] = {
@@ -91,8 +93,8 @@ DEFAULT_RUN: dict[str, dict[str, Any]] = {
         "policy_window": 2500,
         "eval_every": 25_000,
         "eval_episodes": 10,
-        "terminate_on_success": True,
-        "reward": "f_neg",
+        "terminate_on_success": False,
+        "reward": "f_neg_top",
         "online_every": 0,
         "n_envs": 2,
         "subproc_envs": True,
@@ -261,7 +263,8 @@ class RunConfig:
     the whole horizon; or ``f_neg_top``: the level paid only above a threshold near success (trainer
     setting ``level_from``), so that hovering at intermediate progress earns none (docs/method.md,
     section 2); or ``env``, the env's own reward (method ``dense``, and only it). Default: the env's
-    (PointLift ``f_neg_top``, Lift ``f_neg``; ``env`` for method ``dense``)."""
+    (``f_neg_top`` on both); method ``dense`` always ``env``, whatever is set, so that one grid can set
+    the reward of every other method."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: none)."""
     torch_threads: int = 1
@@ -286,7 +289,7 @@ class RunConfig:
     """Extend each successful demonstration with its final state held until the horizon (an absorbing
     self-loop, as DAC's absorbing state), so the discriminator has seen staying at success: demos stop at
     their first success, training episodes run on. Default: whenever episodes do not end at success
-    (``terminate_on_success``), so PointLift's yes and Lift's no."""
+    (``terminate_on_success``): by default on both envs."""
     keep_terminal_potential: bool = False
     """Compute ``f`` as if no transition were terminal: the potential of the state an episode terminates
     in is kept (``f = g + γh(s') − h(s)`` on the last step too) instead of zeroed. With
@@ -296,8 +299,9 @@ class RunConfig:
     """End training episodes at the first success, as the demonstrations end (their last transition is
     then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes. The env's
     success signal then tells the policy where the task ends, which a constant reward can exploit
-    (docs/experiments.md, section 5). Default: the env's (PointLift no, Lift yes), but no for method
-    ``dense``, whose positive dense reward would make ending the episode at success a loss."""
+    (docs/experiments.md, section 5). Default: no on both envs (Lift's whole-horizon episodes taught its
+    policy to hold the cube, section 32). Method ``dense`` never ends at success, whatever is set: its
+    positive dense reward would make ending the episode a loss."""
     shape_warmup: int | None = None
     """PHIRL: shaping steps on the annotated demos before training starts (their states first set the
     observation normaliser), so the policy's first rewards already follow progress, and ``bc_keep`` can
@@ -332,8 +336,8 @@ class RunConfig:
             loop.update({name: off for name, off in _NO_DEMO_USE.items() if getattr(self, name) is None})
         if not self.expert_in_replay and self.demo_batch_fraction is None:
             loop["demo_batch_fraction"] = 0.0
-        if self.method == "dense" and self.terminate_on_success is None:
-            loop["terminate_on_success"] = False  # ending at success would forfeit the steps' dense reward
+        if self.method == "dense":  # the env's reward over whole episodes: ending at success forfeits it
+            loop.update(reward=ENV_REWARD, terminate_on_success=False)
         if self.hold_success is None:  # held states only where episodes run on past success
             loop["hold_success"] = not loop.get("terminate_on_success", self.terminate_on_success)
         if self.method != "phirl":  # no reward to label for: one grid can set the step for every method
@@ -348,8 +352,6 @@ class RunConfig:
             loop["bc_keep"] = 1.0  # nothing ranked the demos, or nothing clones them
         if self.method == "bc" and not self.bc_steps:
             loop["bc_steps"] = BC_STEPS
-        if self.method == "dense" and self.reward is None:
-            loop["reward"] = ENV_REWARD
         if self.algo == "ppo" and self.overlap_updates is None:
             loop["overlap_updates"] = False
         return dataclasses.replace(

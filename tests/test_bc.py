@@ -107,8 +107,6 @@ def test_the_dense_baseline_trains_sac_on_the_env_reward_with_the_demos_recorded
     data, _ = tiny_data
     config = resolve(RunConfig(env="pointlift", dataset=str(data), method="dense", timesteps=300))
     assert config.reward == "env" and config.online_every == 0
-    lift = RunConfig(env="lift", dataset="d.hdf5", method="dense").resolved()
-    assert not lift.terminate_on_success and lift.hold_success  # lifting must not end the dense reward
     config.validate()
     run = _build(config, tmp_path, None)
     expert = load_demonstrations("phirl_gym/PointLift-v0", data, hold_until=config.horizon).expert

@@ -242,16 +242,20 @@ def test_the_paper_reading_stays_available_beside_the_measured_defaults():
     assert (paper.phi_pairs, paper.shape_target, paper.hidden) == ("demo", "g", (8,))
 
 
-def test_pointlift_runs_whole_episodes_by_default_and_held_states_follow_the_termination():
+def test_both_envs_run_whole_episodes_by_default_and_held_states_follow_the_termination():
     regimes = {
-        env: (run.terminate_on_success, run.hold_success, run.reward)
+        env: (run.terminate_on_success, run.hold_success, run.reward, run.trainer["level_weight"])
         for env, run in ((env, RunConfig(env=env).resolved()) for env in ("pointlift", "lift"))
     }
-    assert regimes == {"pointlift": (False, True, "f_neg_top"), "lift": (True, False, "f_neg")}
-    ends = RunConfig(env="pointlift", terminate_on_success=True).resolved()
-    assert ends.terminate_on_success and not ends.hold_success and ends.reward == "f_neg_top"
-    assert RunConfig(env="lift", terminate_on_success=False).resolved().hold_success
+    assert regimes == {env: (False, True, "f_neg_top", 0.25) for env in ("pointlift", "lift")}
+    for env in ("pointlift", "lift"):
+        ends = RunConfig(env=env, terminate_on_success=True).resolved()
+        assert ends.terminate_on_success and not ends.hold_success and ends.reward == "f_neg_top"
     assert not RunConfig(env="pointlift", hold_success=False).resolved().hold_success
+    dense = RunConfig(env="lift", dataset="d.hdf5", method="dense", reward="f", terminate_on_success=True)
+    dense = dense.resolved()
+    assert (dense.reward, dense.terminate_on_success, dense.hold_success) == ("env", False, True)
+    dense.validate()  # a grid's reward and termination for the other methods resolve away
 
 
 def test_the_warm_up_shapes_the_fresh_trainer_before_any_round(tiny_data, tmp_path):
@@ -357,7 +361,6 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
         ({"method": "bc", "annotations": None, "bc_keep": 0.5, "shape_warmup": 10}, "set annotations"),
         ({"expert_in_replay": False, "demo_batch_fraction": 0.5}, "demo_batch_fraction"),
         ({"reward": "env"}, "method dense"),
-        ({"method": "dense", "reward": "f"}, "method dense"),
         ({"method": "dense", "algo": "ppo"}, "method dense"),
         ({"method": "bc", "algo": "ppo"}, "method bc"),
     ],
