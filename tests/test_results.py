@@ -37,6 +37,7 @@ GRIDS = {
     "lift": ("phirl", "airl", "bc", "dense"),
     "lift_whole": ("phirl", "airl"),
     "lift_bc_ranked": ("bc",),
+    "lift_hold": ("phirl", "airl"),
 }
 #: Set per machine: the data files.
 NOT_COMPARED = {"dataset", "annotations"}
