@@ -416,7 +416,7 @@ class RunConfig:
             raise ConfigError(
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
-        if (resolved.reward == ENV_REWARD) != (self.method == "dense"):
+        if resolved.reward == ENV_REWARD and self.method != "dense":  # dense always resolves to it
             raise ConfigError(f"reward: {ENV_REWARD!r} is method dense's reward and no other method's")
         self._check_online_demos()
 
