@@ -29,37 +29,29 @@ from phirl_gym.wrappers import ENV_REWARD, REWARD_KINDS
 #: 9-16; Lift's are not yet measured). PointLift fits ``h`` across demos at κ 20 and three times that
 #: scale, decayed (section 26). Both pay the potential's level at weight 0.25 above the threshold
 #: ``level_from`` 0.8 sets (reward ``f_neg_top``; sections 28 and 32).
+#: The trainer defaults both envs share.
+_SHARED_TRAINER: dict[str, Any] = {
+    "hidden": (64, 64),
+    "disc_lr": 3e-4,
+    "disc_batch_size": 256,
+    "n_shape": 8,
+    "label_smoothing": 0.2,
+    "grad_penalty": 1.0,
+    "disc_trains_potential": False,
+    "disc_sees_potential": False,
+    "level_weight": 0.25,
+}
 DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
     "pointlift": {
-        "hidden": (64, 64),
-        "disc_lr": 3e-4,
+        **_SHARED_TRAINER,
         "shape_lr": 3e-4,
-        "disc_batch_size": 256,
         "n_disc": 8,
-        "n_shape": 8,
-        "label_smoothing": 0.2,
-        "grad_penalty": 1.0,
-        "disc_trains_potential": False,
-        "disc_sees_potential": False,
         "progress_scale": 20.0,
         "potential_scale": 3.0,
         "potential_decay": 0.003,
         "phi_pairs": "all",
-        "level_weight": 0.25,
     },
-    "lift": {
-        "hidden": (64, 64),
-        "disc_lr": 3e-4,
-        "shape_lr": 1e-3,
-        "disc_batch_size": 256,
-        "n_disc": 1,
-        "n_shape": 8,
-        "label_smoothing": 0.2,
-        "grad_penalty": 1.0,
-        "disc_trains_potential": False,
-        "disc_sees_potential": False,
-        "level_weight": 0.25,
-    },
+    "lift": {**_SHARED_TRAINER, "shape_lr": 1e-3, "n_disc": 1},
 }
 #: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
 #: every 1000 steps (20 episodes in lockstep, ~0.03 s); a Lift evaluation costs ~20 s (10 x 300 steps).
