@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.deps-installed
 
-.PHONY: setup build test test-quick lint rust-test demo bench clean
+.PHONY: setup build test test-quick lint rust-test demo bench clean worktree
 
 # Measured on a fresh setup: 10.3 GiB at peak (pip's downloads beside what it installed), 7 GiB after.
 SETUP_GIB := 10.5
@@ -52,6 +52,20 @@ demo: build
 
 bench: build
 	$(PY) benches/bench_core.py
+
+# A benchmark grid runs from a git worktree at its commit, so that code changed meanwhile cannot reach it:
+# `make worktree NAME=tune-mh COMMIT=<sha>` checks the commit out under .worktrees/NAME and builds the Rust
+# extension from that checkout's own sources, beside this checkout's .venv; then
+# `PYTHONPATH=.worktrees/NAME .venv/bin/phirl sweep .worktrees/NAME/<grid> --out <folder>` runs its code.
+worktree: setup
+	@test -n "$(NAME)" -a -n "$(COMMIT)" || { echo "usage: make worktree NAME=<name> COMMIT=<commit>"; exit 2; }
+	test -d .worktrees/$(NAME) || git worktree add --detach .worktrees/$(NAME) $(COMMIT)
+	cd .worktrees/$(NAME) && CARGO_TARGET_DIR=$(CURDIR)/target/worktrees \
+		$(CURDIR)/$(VENV)/bin/maturin build --release --quiet --out $(CURDIR)/target/worktrees/$(NAME)
+	$(PY) -c "import glob, zipfile; w = zipfile.ZipFile(sorted(glob.glob('target/worktrees/$(NAME)/*.whl'))[-1]); \
+		so = next(n for n in w.namelist() if n.endswith('.so')); \
+		open('.worktrees/$(NAME)/' + so, 'wb').write(w.read(so))"
+	PYTHONPATH=.worktrees/$(NAME) $(PY) -c "import phirl_gym; print('worktree ready:', phirl_gym.__file__)"
 
 clean:
 	rm -rf $(VENV) target

@@ -13,6 +13,8 @@
 - :func:`rank_demos`: every demo scored by the progress per step PHIRL's warmed-up potential sees it
   make (the warm-up fits ``h`` to the annotated demos' progress): with ``RunConfig.bc_keep`` < 1 the
   clone and the BC term use only the best-ranked share, the operators who get the task done quickly.
+- :func:`successful_demos`: the label-free choices of demos (``RunConfig.bc_demos`` ``successful`` and
+  ``shortest``): the demos a success detector keeps, in the dataset's order or shortest first.
 - :func:`hold_actor`: the actor's optimiser skips its steps for the first gradient steps of training
   (``RunConfig.critic_warmup_steps``), so that the critic learns the clone's values before the actor
   follows the critic.
@@ -29,6 +31,7 @@ import torch
 from stable_baselines3 import SAC
 
 from phirl_gym._core import Trainer
+from phirl_gym.errors import DatasetError
 from phirl_gym.expert import Demonstrations, ExpertData
 
 #: The std (before the tanh) a cloned actor explores with: about what SAC's default target entropy of
@@ -147,6 +150,20 @@ def rank_demos(demos: Demonstrations, trainer: Trainer) -> list[tuple[str, float
     return [(dataset.demos[i].name, float(scores[i])) for i in order]
 
 
+def successful_demos(dataset: Any, shortest_first: bool = False) -> list[tuple[str, float]]:
+    """The successful demos' names and lengths, in the dataset's order or shortest first (ties keep it).
+
+    A demo is successful unless its ``success`` attribute says otherwise, as for ``f_neg_top``'s anchors.
+
+    Raises:
+        DatasetError: No demo of the dataset is successful.
+    """
+    kept = [(d.name, float(d.num_samples)) for d in dataset.demos if d.attrs.get("success", True)]
+    if not kept:
+        raise DatasetError(f"{dataset.path}: no demo is successful (attribute 'success'), so none to clone")
+    return sorted(kept, key=lambda item: item[1]) if shortest_first else kept
+
+
 def hold_actor(model: SAC, updates: int) -> None:
     """Make the actor's optimiser skip its steps while SAC has made fewer than ``updates`` gradient steps.
 
@@ -162,4 +179,4 @@ def hold_actor(model: SAC, updates: int) -> None:
     optimizer.step = held_step  # type: ignore[method-assign]
 
 
-__all__ = ["BCTerm", "clone", "hold_actor", "rank_demos"]
+__all__ = ["BCTerm", "clone", "hold_actor", "rank_demos", "successful_demos"]

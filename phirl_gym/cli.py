@@ -361,7 +361,7 @@ def _sweep(args: argparse.Namespace) -> int:
     )
     if not args.report_only:
         _check(args.workers is None or args.workers >= 1, "--workers", f"must be >= 1, got {args.workers}")
-        run_sweep(grid, args.out, address=args.address, workers=args.workers)
+        run_sweep(grid, args.out, address=args.address, workers=args.workers, grid_file=args.grid)
     elif not Path(args.out).is_dir():
         raise ConfigError(f"--out: {args.out} is not a sweep folder (nothing to report)")
     report = write_report(grid, args.out)

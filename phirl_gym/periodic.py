@@ -78,6 +78,7 @@ class CheckpointCallback(_PeriodicCallback):
 class EvalCurveCallback(_PeriodicCallback):
     """The learning curve: the current deterministic policy evaluated every ``eval_every`` env steps.
 
+    The first evaluation is at step 0, of the policy training starts from (a clone, with ``bc_steps``).
     Each evaluation plays ``eval_episodes`` episodes of a separate env from a fixed seed (``seed + 10000``)
     and is appended to ``eval_curve.csv`` at once, so a run can be watched from another terminal; the last
     one is taken at the end of training. The best policy so far is kept as ``policy_best.zip``
@@ -86,8 +87,9 @@ class EvalCurveCallback(_PeriodicCallback):
     """
 
     FILE = "eval_curve.csv"
-    COLUMNS = ("timesteps", "success_rate", "env_reward_mean", "seconds")
-    """``seconds``: wall time since training started (across resumes)."""
+    COLUMNS = ("timesteps", "success_rate", "success_at_end_rate", "env_reward_mean", "seconds")
+    """``success_rate``: success at any step of an episode; ``success_at_end_rate``: at its last step;
+    ``seconds``: wall time since training started (across resumes)."""
 
     def __init__(self, config: RunConfig, run_dir: Path, on_eval: Callable[[], None] | None = None) -> None:
         super().__init__(config.eval_every)
@@ -112,6 +114,7 @@ class EvalCurveCallback(_PeriodicCallback):
         row = {
             "timesteps": self.model.num_timesteps,
             "success_rate": result["success_rate"],
+            "success_at_end_rate": result["success_at_end_rate"],
             "env_reward_mean": result["env_reward_mean"],
             "seconds": round(time.perf_counter() - self._start, 1),
         }
@@ -147,6 +150,10 @@ class EvalCurveCallback(_PeriodicCallback):
         if self.history:
             write_csv(self.run_dir / self.FILE, self.history, self.COLUMNS)
             self._start = time.perf_counter() - self.history[-1]["seconds"]
+
+    def _on_training_start(self) -> None:
+        if self.model.num_timesteps == 0 and not self.history:
+            self._run()  # the curve starts with the policy training starts from (on Lift: the clone)
 
     def _on_training_end(self) -> None:
         if not self.history or self.history[-1]["timesteps"] < self.num_timesteps:

@@ -129,6 +129,19 @@ _NO_RANKING: dict[str, Any] = {"shape_warmup": 0, "bc_keep": 1.0}
 #: Run fields whose stored value, when a run's ``config.json`` lacks them, is the one that applied before
 #: they existed (not the env's current default).
 _LEGACY_RUN: dict[str, Any] = {"bc_keep": 1.0}
+#: AIRL's trainer: PHIRL's with no shaping, its discriminator seeing and training the potential ``h``.
+_AIRL_TRAINER: dict[str, Any] = {
+    "w_r": 0.0,
+    "w_rr": 0.0,
+    "w_phi": 0.0,
+    "w_rank": 0.0,
+    "disc_trains_potential": True,
+    "disc_sees_potential": True,
+}
+#: Which demos behaviour cloning uses (RunConfig.bc_demos).
+BC_DEMOS = ("all", "successful", "shortest", "ranked")
+#: The methods that train SAC on the env's own reward, with no discriminator.
+ENV_REWARD_METHODS = ("dense", "sparse")
 #: The discriminator's ``log π`` term (RunConfig.disc_log_pi).
 LOG_PI_MODES = ("policy", "alpha", "none")
 #: Loop settings that must be whole numbers of at least this much.
@@ -150,10 +163,11 @@ _LOWEST = {
 #: The allowed values of the RunConfig fields that take one of a few.
 CHOICES: dict[str, tuple[str, ...]] = {
     "env": tuple(ENV_IDS),
-    "method": ("phirl", "airl", "bc", "dense"),
+    "method": ("phirl", "airl", "bc", "dense", "sparse"),
     "algo": ("sac", "ppo"),
     "reward": (*REWARD_KINDS, ENV_REWARD),
     "disc_log_pi": LOG_PI_MODES,
+    "bc_demos": BC_DEMOS,
 }
 
 
@@ -174,8 +188,11 @@ class RunConfig:
     method: str = "phirl"
     """``phirl``; ``airl`` (the same run with every shaping weight 0); ``bc`` (behaviour cloning of the
     demos into SAC's actor for ``bc_steps`` Adam steps, default 10,000, and no RL: the baseline a user
-    tries first); or ``dense`` (SAC on the env's own reward, robosuite's dense one on Lift, with the demos
-    and their recorded rewards in the replay buffer; no discriminator)."""
+    tries first); ``dense`` (SAC on the env's own reward, robosuite's dense one on Lift, with the demos
+    and their recorded rewards in the replay buffer; no discriminator); or ``sparse`` (the same on the
+    env's sparse success reward, 1 at each step the task is done, which is what a user with a success
+    detector has: the training envs run without reward shaping, the demos' rewards are their recorded
+    ones turned into that success signal, and evaluations still report the dense reward)."""
     algo: str = "sac"
     """``sac`` or ``ppo``."""
     timesteps: int = 30_000
@@ -242,6 +259,15 @@ class RunConfig:
     for PPO, without a warm-up or a BC step, and for every other method: AIRL and dense SAC have no
     progress labels, and BC alone (``method = "bc"``) ranks the demos only when ``shape_warmup`` and this
     are set (the BC baseline of the ranked demos)."""
+    bc_demos: str | None = None
+    """SAC with ``bc_steps`` or ``bc_weight``, and BC alone: which demos the clone and the BC term use
+    (the replay buffer and the discriminator still get every demo). ``all``; ``successful`` (the demos
+    whose ``success`` attribute is not false: a success detector's choice, no labels); ``shortest`` (the
+    successful demos, shortest first, up to the ``bc_keep`` share of all demos: the label-free control of
+    ``ranked``); or ``ranked`` (the ``bc_keep`` share the warmed-up potential sees gain the most progress
+    per step; it needs the progress labels, and for a method other than PHIRL a PHIRL reward is warmed up
+    for ``shape_warmup`` steps only to rank the demos, so that every method can start from PHIRL's clone).
+    Default: ``ranked`` where ``bc_keep`` resolves below 1 (PHIRL on Lift), else ``all``."""
     critic_warmup_steps: int = 0
     """SAC: the first this many gradient steps train the critic only; the actor (the clone, with
     ``bc_steps``) is held, so that it follows a critic that has learned its values, not a random one."""
@@ -276,7 +302,8 @@ class RunConfig:
     """Lower bound on ``log π(a|s)`` in the discriminator's logit (the metrics log it unbounded). Once
     SAC's policy is near-deterministic, the demos' actions get ``log π`` of -100 or less; the logit then
     separates demos by that term alone, and under label smoothing the discriminator drives ``g`` on the
-    demos far down to offset it. None: unbounded (AIRL's)."""
+    demos far down to offset it. None, or ``-inf`` where a file cannot say None (TOML): unbounded
+    (AIRL's)."""
     hold_success: bool | None = None
     """Extend each successful demonstration with its final state held until the horizon (an absorbing
     self-loop, as DAC's absorbing state), so the discriminator has seen staying at success: demos stop at
@@ -328,20 +355,15 @@ class RunConfig:
             loop.update({name: off for name, off in _NO_DEMO_USE.items() if getattr(self, name) is None})
         if not self.expert_in_replay and self.demo_batch_fraction is None:
             loop["demo_batch_fraction"] = 0.0
-        if self.method == "dense":  # the env's reward over whole episodes: ending at success forfeits it
+        if self.method in ENV_REWARD_METHODS:  # the env's reward over whole episodes: ending forfeits it
             loop.update(reward=ENV_REWARD, terminate_on_success=False)
         if self.hold_success is None:  # held states only where episodes run on past success
             loop["hold_success"] = not loop.get("terminate_on_success", self.terminate_on_success)
         if self.method != "phirl":  # no reward to label for: one grid can set the step for every method
             loop["online_every"] = 0
-        if self.method in ("airl", "dense"):  # no progress labels to warm up on or rank the demos by
-            loop.update(shape_warmup=0, bc_keep=1.0)
-        if self.method == "bc":  # BC alone clones every demo unless asked to rank them
-            loop.update({name: off for name, off in _NO_RANKING.items() if getattr(self, name) is None})
-        merged = {**self.__dict__, **loop}
-        clones = merged["bc_steps"] or merged["bc_weight"]
-        if self.bc_keep is None and not (merged["shape_warmup"] and clones):
-            loop["bc_keep"] = 1.0  # nothing ranked the demos, or nothing clones them
+        loop.update(self._resolved_demo_choice(loop))
+        if self.disc_log_pi_floor == -math.inf:
+            loop["disc_log_pi_floor"] = None  # unbounded
         if self.method == "bc" and not self.bc_steps:
             loop["bc_steps"] = BC_STEPS
         if self.algo == "ppo" and self.overlap_updates is None:
@@ -354,6 +376,32 @@ class RunConfig:
             algo_kwargs=_plain({**DEFAULT_ALGO[(self.env, self.algo)], **self.algo_kwargs}),
         )
 
+    def _resolved_demo_choice(self, loop: dict[str, Any]) -> dict[str, Any]:
+        """``bc_demos`` with the ``shape_warmup`` and ``bc_keep`` it implies, over the defaults in ``loop``.
+
+        PHIRL always keeps its warm-up (its reward's); another method warms a reward up only for a
+        ``ranked`` clone. Only ``shortest`` and ``ranked`` keep a share of the demos. Without ``bc_demos``,
+        PHIRL ranks them where a warm-up, a clone and ``bc_keep`` below 1 meet (Lift's default), BC alone
+        where ``shape_warmup`` and ``bc_keep`` are both given, and the other methods clone every demo.
+        """
+        merged = {**self.__dict__, **loop}
+        clones = bool(merged["bc_steps"] or merged["bc_weight"]) or self.method == "bc"
+        choice, out = self.bc_demos, {}
+        if choice is None:
+            if self.method == "bc":
+                out = {name: off for name, off in _NO_RANKING.items() if getattr(self, name) is None}
+                merged.update(out)
+            ranks = self.method in ("phirl", "bc") and clones and merged["shape_warmup"]
+            choice = "ranked" if ranks and merged["bc_keep"] < 1 else "all"
+        if choice != "ranked" and self.method != "phirl":
+            out["shape_warmup"] = 0
+        # a share asked for where no share is kept is refused by validate(), not dropped, except where
+        # the method itself clones every demo (AIRL, dense and sparse without bc_demos)
+        asked = self.bc_keep is not None and (self.bc_demos is not None or self.method in ("phirl", "bc"))
+        if choice in ("all", "successful") and not asked:
+            out["bc_keep"] = 1.0
+        return {**out, "bc_demos": choice}
+
     def trainer_config(self) -> TrainerConfig:
         """The trainer config: env defaults, then overrides, then AIRL's own settings.
 
@@ -362,15 +410,19 @@ class RunConfig:
         self._check_choices()
         config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
         if self.method == "airl":
-            config = dataclasses.replace(
-                config,
-                w_r=0.0,
-                w_rr=0.0,
-                w_phi=0.0,
-                w_rank=0.0,
-                disc_trains_potential=True,
-                disc_sees_potential=True,
-            )
+            config = dataclasses.replace(config, **_AIRL_TRAINER)
+        return config
+
+    def ranking_trainer_config(self) -> TrainerConfig:
+        """The PHIRL trainer a ranked clone (``bc_demos`` ``ranked``) ranks the demos with.
+
+        This run's trainer config; for AIRL, whose own has no shaping, with PHIRL's shaping settings of the
+        env restored, so that AIRL can start from the clone PHIRL's run of the seed starts from.
+        """
+        config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
+        if self.method == "airl":
+            phirl = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], "seed": self.seed})
+            config = dataclasses.replace(config, **{name: getattr(phirl, name) for name in _AIRL_TRAINER})
         return config
 
     def validate(self) -> None:
@@ -393,23 +445,24 @@ class RunConfig:
             top = 1.0 if name == "demo_batch_fraction" else math.inf
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= top:
                 raise ConfigError(f"{name} must be a number in [0, {top:g}], got {value!r}")
-        if self.disc_log_pi_floor is not None and not math.isfinite(self.disc_log_pi_floor):
-            raise ConfigError(f"disc_log_pi_floor must be a finite number, got {self.disc_log_pi_floor!r}")
+        floor = self.disc_log_pi_floor
+        if floor is not None and (math.isnan(floor) or floor == math.inf):
+            raise ConfigError(f"disc_log_pi_floor must be a finite number or -inf, got {floor!r}")
         self._check_sac_settings(resolved)
         if not self.dataset:
             raise ConfigError("a dataset is required (--dataset)")
         if self.method == "phirl" and not self.annotations:
             raise ConfigError("method phirl needs progress annotations (--annotations)")
-        if resolved.bc_keep < 1 and not self.annotations:
+        if resolved.bc_demos == "ranked" and not self.annotations:
             raise ConfigError(
-                "bc_keep: the demos are ranked by a reward fitted to progress labels; set annotations"
+                "bc_demos: ranked demos are ranked by a reward fitted to progress labels; set annotations"
             )
         if resolved.hold_success and resolved.terminate_on_success:
             raise ConfigError(
                 "hold_success: episodes that end at success hold no state; set terminate_on_success false"
             )
-        if resolved.reward == ENV_REWARD and self.method != "dense":  # dense always resolves to it
-            raise ConfigError(f"reward: {ENV_REWARD!r} is method dense's reward and no other method's")
+        if resolved.reward == ENV_REWARD and self.method not in ENV_REWARD_METHODS:  # they resolve to it
+            raise ConfigError(f"reward: {ENV_REWARD!r} is methods dense's and sparse's reward, no other's")
         self._check_online_demos()
 
     def sac_schedule(self) -> tuple[int, int]:
@@ -435,7 +488,7 @@ class RunConfig:
         )
 
     def _check_sac_settings(self, resolved: RunConfig) -> None:
-        if resolved.method in ("bc", "dense") and resolved.algo != "sac":
+        if resolved.method in ("bc", *ENV_REWARD_METHODS) and resolved.algo != "sac":
             raise ConfigError(f"method {resolved.method}: a SAC baseline; set algo sac")
         resolved.sac_schedule()
         for name in ("bc_steps", "bc_weight", "bc_q_filter", "critic_warmup_steps", "demo_batch_fraction"):
@@ -444,13 +497,24 @@ class RunConfig:
         keep = resolved.bc_keep
         if isinstance(keep, bool) or not isinstance(keep, int | float) or not 0.0 < keep <= 1.0:
             raise ConfigError(f"bc_keep must be a number in (0, 1], got {keep!r}")
-        if keep < 1 and not (resolved.bc_steps or resolved.bc_weight):
+        clones = resolved.bc_steps or resolved.bc_weight
+        if keep < 1 and not clones:
             raise ConfigError(
                 "bc_keep: chooses the demos behaviour cloning uses; set bc_steps or bc_weight above 0"
             )
-        if keep < 1 and not resolved.shape_warmup:
+        if resolved.bc_demos != "all" and not clones:
             raise ConfigError(
-                "bc_keep: ranks the demos by PHIRL's reward after its progress warm-up; "
+                f"bc_demos: {resolved.bc_demos!r} chooses the demos behaviour cloning uses; set bc_steps or "
+                "bc_weight above 0"
+            )
+        if keep < 1 and resolved.bc_demos not in ("shortest", "ranked"):
+            raise ConfigError(
+                f"bc_keep: bc_demos {resolved.bc_demos!r} keeps no share of the demos; set bc_demos "
+                "shortest or ranked (with shape_warmup above 0)"
+            )
+        if resolved.bc_demos == "ranked" and not resolved.shape_warmup:
+            raise ConfigError(
+                "bc_demos: ranked ranks the demos by PHIRL's reward after its progress warm-up; "
                 "set shape_warmup above 0"
             )
         if resolved.bc_q_filter and not resolved.bc_weight:
@@ -487,7 +551,8 @@ class RunConfig:
     def _check_choices(self) -> None:
         for name, allowed in CHOICES.items():
             value = getattr(self, name)
-            if value not in allowed and not (value is None and name in DEFAULT_RUN.get(self.env, {})):
+            unset = value is None and (name in DEFAULT_RUN.get(self.env, {}) or name == "bc_demos")
+            if value not in allowed and not unset:
                 raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {value!r}")
 
     def differences(self, other: RunConfig, ignore: Collection[str] = ()) -> dict[str, tuple[Any, Any]]:
@@ -501,6 +566,13 @@ class RunConfig:
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of the run's env (its horizon, when the config sets one)."""
         return {} if self.horizon is None else {"horizon": self.horizon}
+
+    def training_env_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of the training envs: :meth:`env_kwargs`, without reward shaping for ``sparse``.
+
+        Evaluations always use :meth:`env_kwargs`, so every method's env reward is the same dense one.
+        """
+        return {**self.env_kwargs(), **({"reward_shaping": False} if self.method == "sparse" else {})}
 
     def to_json(self) -> str:
         """Stable JSON text."""
@@ -537,11 +609,13 @@ def _plain(value: Any) -> Any:
 
 
 __all__ = [
+    "BC_DEMOS",
     "BC_STEPS",
     "CHOICES",
     "DEFAULT_ALGO",
     "DEFAULT_RUN",
     "DEFAULT_TRAINER",
+    "ENV_REWARD_METHODS",
     "LOG_PI_MODES",
     "RunConfig",
 ]

@@ -56,7 +56,7 @@ from phirl_gym.periodic import (
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.run_files import ACTOR_FILE, BC_DEMOS_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
-from phirl_gym.settings import RunConfig
+from phirl_gym.settings import ENV_REWARD_METHODS, RunConfig
 from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
 
 
@@ -98,7 +98,7 @@ def make_env(config: RunConfig) -> VecEnv:
         functools.partial(_training_env, ENV_IDS[config.env]),
         n_envs=config.n_envs,
         seed=config.seed,
-        env_kwargs=config.env_kwargs(),
+        env_kwargs=config.training_env_kwargs(),
         wrapper_class=EndAtSuccess if config.terminate_on_success else None,
         vec_env_cls=SubprocVecEnv if config.subproc_envs else DummyVecEnv,
     )
@@ -200,6 +200,17 @@ def _check_recorded_rewards(demos: Demonstrations) -> None:
         )
 
 
+def _success_rewards(demos: Demonstrations) -> np.ndarray:
+    """The demos' recorded rewards as the sparse success reward, ``reward_scale`` where the task is done.
+
+    Both envs pay ``reward_scale`` at success and at most ``1.25 / 2.25`` of it otherwise, shaped or not,
+    so a recorded reward of ``reward_scale`` marks the steps that were a success.
+    """
+    scale = float(demos.dataset.env_args.get("env_kwargs", {}).get("reward_scale", 1.0))
+    rewards = np.asarray(demos.expert.rewards, np.float32)
+    return np.where(rewards >= scale * (1 - 1e-4), scale, 0.0).astype(np.float32)
+
+
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
     """Trainer, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
     annotations = config.annotations if config.method == "phirl" else None
@@ -211,6 +222,8 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     online = _online_demos(config, demos, **load)
     if config.method == "dense":
         _check_recorded_rewards(demos)
+    if config.method == "sparse":
+        demos.expert.rewards = _success_rewards(demos)
     if checkpoint is None:
         trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
         trainer.set_demo_range(np.concatenate([demos.expert.obs, demos.expert.next_obs]))
@@ -221,7 +234,7 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
     trainer.add_annotated_demos(demos.annotated)
     if online:
         trainer.add_annotated_demos(online, online=True)
-    if checkpoint is None and config.shape_warmup > 0:
+    if checkpoint is None and config.shape_warmup > 0 and config.method == "phirl":  # others: for a ranking
         trainer.warm_up(config.shape_warmup)
     cloned = _cloned_demos(config, run_dir, demos, trainer, checkpoint is None, load)
     keep = config.keep_terminal_potential
@@ -266,28 +279,53 @@ def _cloned_demos(
     config: RunConfig,
     run_dir: Path,
     demos: Demonstrations,
-    trainer: Trainer,
+    trainer: Trainer | None,
     fresh: bool,
     load: dict[str, Any],
 ) -> ExpertData:
-    """The transitions BC clones and keeps: every demo's, or with ``bc_keep`` < 1 the best-ranked share's.
+    """The transitions BC clones and keeps: every demo's, or those ``bc_demos`` chooses.
 
-    A fresh run ranks the demos with its warmed-up reward and writes the ranking to ``bc_demos.json``; a
-    resumed one reads its choice back from there, since its trainer has moved on since.
+    A fresh run chooses them (a ranked clone with PHIRL's warmed-up reward: the run's own ``trainer``
+    for PHIRL, one warmed up for it alone otherwise) and writes the choice to ``bc_demos.json``; a
+    resumed one reads it back from there, since its trainer has moved on since.
     """
-    if config.bc_keep >= 1:
+    if config.bc_demos == "all":
         return demos.expert
     path = run_dir / BC_DEMOS_FILE
     if fresh:
-        ranking = bc.rank_demos(demos, trainer)
-        kept = [name for name, _ in ranking[: max(1, round(config.bc_keep * len(ranking)))]]
+        ranking = _demo_ranking(config, demos, trainer)
+        count = len(ranking)
+        if config.bc_demos != "successful":  # a share of every demo, from the top of the ranking
+            count = min(count, max(1, round(config.bc_keep * len(demos.dataset.demos))))
+        kept = [name for name, _ in ranking[:count]]
         scores = [{"demo": name, "score": score} for name, score in ranking]
-        write_atomic(path, json.dumps({"kept": kept, "ranking": scores}, indent=2))
+        record = {"bc_demos": config.bc_demos, "kept": kept, "ranking": scores}
+        write_atomic(path, json.dumps(record, indent=2))
     else:
         kept = _read_kept(path, demos)
     names = set(kept)
     subset = dataclasses.replace(demos.dataset, demos=[d for d in demos.dataset.demos if d.name in names])
     return ExpertData.from_dataset(subset, demos.obs_keys, **load)
+
+
+def _demo_ranking(
+    config: RunConfig, demos: Demonstrations, trainer: Trainer | None
+) -> list[tuple[str, float]]:
+    """The demos ``bc_demos`` may clone, best first, with their scores (progress per step, or length)."""
+    if config.bc_demos in ("successful", "shortest"):
+        return bc.successful_demos(demos.dataset, shortest_first=config.bc_demos == "shortest")
+    if config.method != "phirl" or trainer is None:
+        trainer = _ranking_trainer(config)
+    return bc.rank_demos(demos, trainer)
+
+
+def _ranking_trainer(config: RunConfig) -> Trainer:
+    """A PHIRL reward warmed up on the annotated demos only to rank them: a ranked clone for any method."""
+    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, config.annotations, config.filter_key)
+    trainer = Trainer(demos.obs_dim, config.ranking_trainer_config(), demos.obs_keys)
+    trainer.add_annotated_demos(demos.annotated)
+    trainer.warm_up(config.shape_warmup)
+    return trainer
 
 
 def _read_kept(path: Path, demos: Demonstrations) -> list[str]:
@@ -325,7 +363,7 @@ def _learn(
 
 
 def _write_outputs(run: Run, run_dir: Path) -> None:
-    if run.config.method != "dense":  # dense SAC trains no reward: its untrained net would be no result
+    if run.config.method not in ENV_REWARD_METHODS:  # their SAC trains no reward: an untrained net is none
         run.trainer.reward_net().save(run_dir / REWARD_FILE)
         run.trainer.save(run_dir / "trainer.safetensors")
     _save_policy(run.model, run_dir)
@@ -344,17 +382,11 @@ def _save_policy(model: BaseAlgorithm, run_dir: Path) -> None:
 def _train_bc(config: RunConfig, run_dir: Path) -> None:
     """The BC baseline: clone the demos into a fresh SAC actor, evaluate it once, save it as the policy.
 
-    With ``bc_keep`` < 1 only the best-ranked share is cloned, ranked as PHIRL's run of the seed ranks it.
+    ``bc_demos`` chooses the demos as for any SAC run's clone: a ranked clone keeps those PHIRL's run of
+    the seed would keep, ranked by the same warmed-up reward.
     """
-    ranked = config.bc_keep < 1
-    annotations = config.annotations if ranked else None
-    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, annotations, config.filter_key)
-    cloned = demos.expert
-    if ranked:  # the demos PHIRL's run of this seed would clone: ranked by the same warmed-up reward
-        trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
-        trainer.add_annotated_demos(demos.annotated)
-        trainer.warm_up(config.shape_warmup)
-        cloned = _cloned_demos(config, run_dir, demos, trainer, fresh=True, load={})
+    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, None, config.filter_key)
+    cloned = _cloned_demos(config, run_dir, demos, None, fresh=True, load={})
     env = make_eval_env(config)
     model = SAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
     start = time.perf_counter()
@@ -364,6 +396,7 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
     row = {
         "timesteps": 0,
         "success_rate": result["success_rate"],
+        "success_at_end_rate": result["success_at_end_rate"],
         "env_reward_mean": result["env_reward_mean"],
         "seconds": round(time.perf_counter() - start, 1),
     }

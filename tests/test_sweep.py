@@ -113,7 +113,7 @@ def test_a_sweep_runs_resumes_reports_and_survives_a_dead_worker(tmp_path):
     assert {cell.method: s for cell, s in status.items()} == {"phirl": "done", "airl": "failed"}
     assert (out / "ph/airl/seed0/failed.json").exists()
     cell = json.loads((out / "ph/phirl/seed0/cell.json").read_text())
-    assert cell["final"]["episodes"] == 3 and cell["curve"]["timesteps"] == [300, 600]
+    assert cell["final"]["episodes"] == 3 and cell["curve"]["timesteps"] == [0, 300, 600]
     assert cell["alignment"]["demos"] == 6  # the held-out set, every demo annotated
     assert -1 <= cell["alignment"]["segment_rho_oracle"] <= 1  # its states replayed for the oracle
     assert not list((out / "ph/phirl/seed0").glob("checkpoint*"))  # a finished cell keeps no checkpoint

@@ -155,8 +155,9 @@ def test_without_a_terminal_a_run_prints_status_lines_and_writes_its_curve_as_it
     assert len(lines) >= 20 and "steps/s" in lines[-1] and "1000/1000 (100%)" in lines[-1]
     assert "eval 0." in lines[-1] or "eval 1." in lines[-1]
     curve = (tmp_path / "r" / "eval_curve.csv").read_text().splitlines()
-    assert curve[0] == "timesteps,success_rate,env_reward_mean,seconds"
-    assert [row.split(",")[0] for row in curve[1:]] == ["400", "800", "1000"]  # every 400 and the end
+    assert curve[0] == "timesteps,success_rate,success_at_end_rate,env_reward_mean,seconds"
+    # the policy training starts from, every 400 steps and the end
+    assert [row.split(",")[0] for row in curve[1:]] == ["0", "400", "800", "1000"]
     metrics = (tmp_path / "r" / "metrics.csv").read_text().splitlines()
     assert {"log_pi_demo_median", "g_policy_mean", "disc_acc_expert"} <= set(metrics[0].split(","))
     assert (tmp_path / "r" / "policy_best.zip").exists() and seen[-1] == 1000
@@ -356,11 +357,21 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
         ({"bc_keep": 0.0}, "bc_keep"),
         ({"bc_keep": 1.5}, "bc_keep"),
         ({"bc_keep": 0.5, "shape_warmup": 10}, "bc_keep: chooses"),
-        ({"bc_keep": 0.5, "bc_steps": 10}, "bc_keep: ranks"),
+        ({"bc_keep": 0.5, "bc_steps": 10}, "bc_keep: bc_demos 'all' keeps no share.*shape_warmup"),
+        ({"bc_demos": "successful", "bc_keep": 0.5, "bc_steps": 10}, "bc_keep: bc_demos 'successful'"),
+        ({"bc_demos": "shortest"}, "bc_demos: 'shortest' chooses"),
+        ({"bc_demos": "ranked", "bc_steps": 10}, "bc_demos: ranked ranks.*shape_warmup"),
+        ({"bc_demos": "best", "bc_steps": 10}, "bc_demos must be one of"),
+        (
+            {"method": "airl", "annotations": None, "bc_demos": "ranked", "bc_steps": 10, "shape_warmup": 5},
+            "bc_demos: ranked.*set annotations",
+        ),
+        ({"method": "sparse", "algo": "ppo"}, "method sparse"),
+        ({"disc_log_pi_floor": float("inf")}, "disc_log_pi_floor"),
         ({"bc_keep": True, "bc_steps": 10, "shape_warmup": 10}, "bc_keep"),
         ({"method": "bc", "annotations": None, "bc_keep": 0.5, "shape_warmup": 10}, "set annotations"),
         ({"expert_in_replay": False, "demo_batch_fraction": 0.5}, "demo_batch_fraction"),
-        ({"reward": "env"}, "method dense"),
+        ({"reward": "env"}, "methods dense's and sparse's"),
         ({"method": "dense", "algo": "ppo"}, "method dense"),
         ({"method": "bc", "algo": "ppo"}, "method bc"),
     ],

@@ -28,6 +28,29 @@ A grid file::
     methods = ["phirl"]          # optional: only these methods for this variant
 
 Cells are datasets x variants x methods x seeds; without ``[variants]`` there is one unnamed variant.
+
+**Tune, then test.** A grid with ``phase = "tune"`` chooses each method's settings on validation seeds:
+every method gets the same number of configurations, written in the grid before it runs, and the grid
+states how the winner is chosen::
+
+    phase = "tune"
+    seeds = [100, 101, 102]      # validation seeds
+    eval_seed = 7100             # the final evaluations' start states
+    select = ["success_at_end", "env_reward"]   # winner: the highest mean of the first, ties by the next
+
+    [datasets.mh]
+    preset = "mh"
+    per_seed = true              # each seed its own data and annotation draw: data seed data_seed + seed
+    heldout_demos = 40
+    heldout_seed = 5100          # the held-out set's own draw
+
+    [search.phirl.standard]      # one configuration of one method: cells mh/standard/phirl/seed<k>
+    reward = "f"
+
+A grid with ``phase = "test"`` runs the winners on test seeds. It names its tuning grid (``tune``), whose
+seeds, data draws, held-out set and evaluation starts it must not share; ``phirl sweep`` runs it only
+from a clean git checkout in which the grid file is committed, records that commit, and the report
+refuses every cell whose config is not the grid's or that ran at another commit.
 """
 
 from __future__ import annotations
@@ -42,7 +65,7 @@ from typing import Any
 from phirl_gym._typecheck import check_types
 from phirl_gym.data.collect import PRESETS
 from phirl_gym.errors import ConfigError
-from phirl_gym.settings import RunConfig
+from phirl_gym.settings import CHOICES, RunConfig
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -51,6 +74,12 @@ else:  # pragma: no cover - Python 3.10
 
 #: Fields of a cell's run that the grid owns (a [config] or variant setting them is refused).
 _GRID_OWNED = ("env", "dataset", "annotations", "method", "seed", "timesteps")
+#: Data seed offset of a held-out set whose seed the grid does not give.
+HELDOUT_SEED_OFFSET = 1000
+#: A grid's phases: a probe (no phase), the tuning of each method's settings, the pre-registered test.
+PHASES = ("", "tune", "test")
+#: Per-seed figures a tuning grid can choose its winners by (``select``), higher is better.
+SELECT_METRICS = ("success_at_end", "final_success", "env_reward")
 
 
 @dataclass
@@ -62,12 +91,17 @@ class DatasetSpec:
     n_demos: int | None = None
     """Demos of the preset (default: the preset's)."""
     data_seed: int = 0
-    """Seed of the collection and of the annotation."""
+    """Seed of the collection and of the annotation (with ``per_seed``: added to each training seed)."""
+    per_seed: bool = False
+    """Each training seed gets its own draw of the data and of its annotation, data seed ``data_seed +
+    seed``, so that no two seeds share a dataset and a rerun gets the same one."""
     fraction: float = 0.1
     """Share of demos annotated with simulated annotators."""
     heldout_demos: int = 0
     """Demos of a held-out set (same preset, data seed + 1000, all annotated) for ``phirl alignment``; 0:
     none."""
+    heldout_seed: int | None = None
+    """Data seed of the held-out set (default: ``data_seed + 1000``)."""
     heldout_preset: str | None = None
     """The held-out set's preset, if not the dataset's own: e.g. ``mh`` for a PH dataset, so that every
     reward is ranked on the same MH-like set of successes and failures. Datasets that name the same
@@ -80,6 +114,15 @@ class DatasetSpec:
     """An existing held-out file for alignment (with ``heldout_annotations``)."""
     heldout_annotations: str | None = None
     """Its annotations."""
+
+    def data_seed_of(self, seed: int) -> int:
+        """The data seed of a training seed's draw."""
+        return self.data_seed + seed if self.per_seed else self.data_seed
+
+    @property
+    def heldout_data_seed(self) -> int:
+        """The held-out set's data seed."""
+        return self.data_seed + HELDOUT_SEED_OFFSET if self.heldout_seed is None else self.heldout_seed
 
 
 @dataclass
@@ -94,22 +137,48 @@ class Grid:
     methods: list[str] = field(default_factory=lambda: ["phirl", "airl"])
     config: dict[str, Any] = field(default_factory=dict)
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
+    phase: str = ""
+    """``""`` (a probe), ``tune`` or ``test`` (module docstring)."""
+    eval_seed: int = 0
+    """Seed of the final-policy evaluations' start states."""
+    search: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
+    """Tune: method -> configuration name -> RunConfig fields over ``[config]``; the same number each."""
+    select: list[str] = field(default_factory=lambda: ["success_at_end", "env_reward"])
+    """Tune: the winner has the highest mean over seeds of the first, ties broken by the next ones."""
+    tune: str | None = None
+    """Test: the tuning grid's file (relative to this one), whose draws this grid must not share."""
 
     def cells(self) -> list[Cell]:
         """Every cell, datasets outermost, seeds innermost."""
-        variants = self.variants or {"": {}}
+        if self.search:  # the methods' i-th configurations side by side, so a partial tune is balanced
+            names = [list(configs) for configs in self.search.values()]
+            columns = [
+                (row[i], method)
+                for i in range(len(names[0]))
+                for method, row in zip(self.search, names, strict=True)
+            ]
+        else:
+            columns = [
+                (variant, method)
+                for variant, fields in (self.variants or {"": {}}).items()
+                for method in fields.get("methods", self.methods)
+            ]
         return [
             Cell(data, variant, method, seed)
             for data in self.datasets
-            for variant, fields in variants.items()
-            for method in fields.get("methods", self.methods)
+            for variant, method in columns
             for seed in self.seeds
         ]
 
+    def overrides(self, cell: Cell) -> dict[str, Any]:
+        """The RunConfig fields a cell's variant or search configuration sets over ``[config]``."""
+        if self.search:
+            return dict(self.search[cell.method][cell.variant])
+        return {k: v for k, v in (self.variants or {"": {}})[cell.variant].items() if k != "methods"}
+
     def run_config(self, cell: Cell, dataset: str, annotations: str) -> RunConfig:
         """The RunConfig of a cell."""
-        variant = {k: v for k, v in (self.variants or {"": {}})[cell.variant].items() if k != "methods"}
-        fields = {**self.config, **variant}
+        fields = {**self.config, **self.overrides(cell)}
         fields.update(env=self.env, dataset=dataset, annotations=annotations, method=cell.method)
         return RunConfig.from_dict({**fields, "seed": cell.seed, "timesteps": self.timesteps})
 
@@ -198,23 +267,115 @@ def _check(grid: Grid) -> None:
     variants = [
         (f"variants.{k}", {f: x for f, x in v.items() if f != "methods"}) for k, v in grid.variants.items()
     ]
+    known = CHOICES["method"]
     for name, fields in grid.variants.items():
         methods = fields.get("methods", grid.methods)
-        if not isinstance(methods, list) or not methods or not set(methods) <= {"phirl", "airl"}:
-            raise ConfigError(f"variants.{name}.methods: a non-empty list of phirl and airl, got {methods!r}")
-    for where, fields in [("config", grid.config), *variants]:
+        if not isinstance(methods, list) or not methods or not set(methods) <= set(known):
+            raise ConfigError(
+                f"variants.{name}.methods: a non-empty list of {', '.join(known)}, got {methods!r}"
+            )
+    _check_phase(grid)
+    searched = [
+        (f"search.{method}.{name}", fields)
+        for method, configs in grid.search.items()
+        for name, fields in configs.items()
+    ]
+    for where, fields in [("config", grid.config), *variants, *searched]:
         owned = sorted(set(fields) & set(_GRID_OWNED))
         if owned:
             raise ConfigError(f"{where}.{owned[0]}: set by the grid itself (use the grid's own field)")
         check_types(RunConfig, fields, prefix=f"{where}.")
-    probe = grid.cells()[0]
-    grid.run_config(probe, "d.hdf5", "a.json").validate()  # choices and ranges, by field name
+    seen = set()
+    for cell in grid.cells():  # every column's settings: choices and ranges, by field name
+        if (cell.variant, cell.method) not in seen:
+            seen.add((cell.variant, cell.method))
+            try:
+                grid.run_config(cell, "d.hdf5", "a.json").validate()
+            except ConfigError as err:
+                where = f"search.{cell.method}.{cell.variant}" if grid.search else f"variants.{cell.variant}"
+                raise ConfigError(f"{where}: {err}" if cell.variant else str(err)) from None
+
+
+def _check_phase(grid: Grid) -> None:
+    """The tune and test phases' own fields: a search space of equal budgets, a rule, a tuning grid."""
+    if grid.phase not in PHASES:
+        raise ConfigError(f"phase: must be one of {', '.join(repr(p) for p in PHASES)}, got {grid.phase!r}")
+    if (grid.phase == "tune") != bool(grid.search):
+        raise ConfigError('search: a tuning grid (phase "tune") and only it has a search space')
+    if grid.search and grid.variants:
+        raise ConfigError("variants: a tuning grid's columns are its search space")
+    for method, configs in grid.search.items():
+        if method not in CHOICES["method"]:
+            raise ConfigError(f"search.{method}: not a method ({', '.join(CHOICES['method'])})")
+        if (
+            not isinstance(configs, dict)
+            or not configs
+            or not all(isinstance(c, dict) for c in configs.values())
+        ):
+            raise ConfigError(f"search.{method}: a table of named configurations, each a table")
+    sizes = {method: len(configs) for method, configs in grid.search.items()}
+    if len(set(sizes.values())) > 1:
+        budget = ", ".join(f"{m} {n}" for m, n in sizes.items())
+        raise ConfigError(f"search: every method gets the same number of configurations, got {budget}")
+    if not grid.select or not set(grid.select) <= set(SELECT_METRICS):
+        raise ConfigError(f"select: a list of {', '.join(SELECT_METRICS)}, got {grid.select!r}")
+    if (grid.phase == "test") != (grid.tune is not None):
+        raise ConfigError('tune: a test grid (phase "test") and only it names its tuning grid\'s file')
+
+
+def check_apart(test: Grid, tune: Grid, where: str = "tune") -> None:
+    """Refuse a test grid that shares a draw with its tuning grid.
+
+    Raises:
+        ConfigError: A training seed, a dataset's data seed, a held-out set's seed or the evaluation seed
+            is the other grid's too, or a held-out set is drawn with a seed some training data uses.
+    """
+    if shared := sorted(set(test.seeds) & set(tune.seeds)):
+        raise ConfigError(f"seeds: {shared[0]} is also a seed of the tuning grid {where}")
+    data_test, data_tune = (_data_seeds(g) for g in (test, tune))
+    held_test, held_tune = (_heldout_seeds(g) for g in (test, tune))
+    if shared := sorted(data_test & data_tune):
+        raise ConfigError(f"datasets: data seed {shared[0]} is also drawn by the tuning grid {where}")
+    if shared := sorted(held_test & (held_tune | data_tune | data_test)):
+        raise ConfigError(f"datasets: held-out seed {shared[0]} is also drawn by the tuning grid {where}")
+    if test.eval_seed == tune.eval_seed:
+        raise ConfigError(f"eval_seed: {test.eval_seed} is also the tuning grid's ({where})")
+
+
+def _data_seeds(grid: Grid) -> set[int]:
+    return {spec.data_seed_of(seed) for spec in grid.datasets.values() for seed in grid.seeds}
+
+
+def _heldout_seeds(grid: Grid) -> set[int]:
+    return {spec.heldout_data_seed for spec in grid.datasets.values() if spec.heldout_demos}
 
 
 def load_grid(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Grid:
-    """A grid file with ``overrides`` (e.g. from flags) on top."""
+    """A grid file with ``overrides`` (e.g. from flags) on top; a test grid checked against its tuning grid.
+
+    Raises:
+        ConfigError: The grid is invalid (:func:`grid_from_dict`), or a test grid shares a draw with the
+            tuning grid it names (:func:`check_apart`).
+    """
     data = _read(Path(path))
-    return grid_from_dict({**data, **(overrides or {})}, source=str(path))
+    grid = grid_from_dict({**data, **(overrides or {})}, source=str(path))
+    if grid.tune is not None:
+        tune_path = Path(path).parent / grid.tune
+        tune = load_grid(tune_path)
+        try:
+            check_apart(grid, tune, str(grid.tune))
+        except ConfigError as err:
+            raise ConfigError(f"{path}: {err}") from None
+    return grid
 
 
-__all__ = ["Cell", "DatasetSpec", "Grid", "grid_from_dict", "load_grid"]
+__all__ = [
+    "PHASES",
+    "SELECT_METRICS",
+    "Cell",
+    "DatasetSpec",
+    "Grid",
+    "check_apart",
+    "grid_from_dict",
+    "load_grid",
+]

@@ -74,7 +74,11 @@ def grid_from_options(
         except ValueError as err:
             raise ConfigError(f"--config: not valid JSON ({err})") from None
     if grid_file is not None:
-        return load_grid(grid_file, given)
+        grid = load_grid(grid_file, given)
+        if grid.phase == "test" and given:
+            flags = ", ".join(f"--{name}" for name in given)
+            raise ConfigError(f"{flags}: a test grid runs as it was committed ({grid_file}); flags change it")
+        return grid
     return grid_from_dict({**DEFAULT_GRID, **given}, source="the built-in grid")
 
 

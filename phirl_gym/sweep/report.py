@@ -7,6 +7,14 @@ or above 0.8 success, the mean success of the evaluations from that one on ("hel
 never drops again), the reward's alignment with progress on the held-out set, and, labelled as such,
 the best evaluation during training (best-of-run). Per PHIRL/AIRL pair: Welch's t-test over the seeds'
 final success rates and the two-proportion z-test over their pooled episodes.
+
+A tuning or test grid's report (``phase``) gives each group's per-seed means of final success at any
+step, at the episode's end and env reward, each with a seed-level bootstrap 95% interval, and compares
+every PHIRL group with every other group of its dataset: the difference of the means with its bootstrap
+interval (seeds resampled within each group) and Welch's test over the seed means. A tuning report ranks
+each method's configurations by the grid's ``select`` rule and names the winners; a test report names the
+commit it was registered at and leaves out, by name, every cell :func:`~phirl_gym.sweep.prereg.refused_cells`
+refuses.
 """
 
 from __future__ import annotations
@@ -24,7 +32,8 @@ from phirl_gym.data import atomic_path, write_atomic
 from phirl_gym.evaluate import two_proportion_test
 from phirl_gym.run_files import REWARD_FILE
 from phirl_gym.sweep.grid import Cell, Grid
-from phirl_gym.sweep.runner import CELL_FILE, FAILED_FILE, FILES_FILE
+from phirl_gym.sweep.prereg import PREREGISTRATION_FILE, refused_cells
+from phirl_gym.sweep.runner import CELL_FILE, FAILED_FILE, FILES_FILE, files_key
 
 #: Success an evaluation must reach to count as solved (steps to 80%, stability).
 SOLVED = 0.8
@@ -69,6 +78,56 @@ def _seed_stats(result: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+#: The per-seed figures a tuning or test report gives with intervals, and compares between groups.
+METRICS = ("final_success", "success_at_end", "env_reward")
+#: Bootstrap resamples, and the generator's seed (so a report is the same each time it is written).
+BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED = 10_000, 0
+
+
+def bootstrap_ci(values: list[float]) -> list[float] | None:
+    """The seed-level bootstrap 95% interval of the mean (percentile method); None below two seeds."""
+    if len(values) < 2:
+        return None
+    data = np.asarray(values, float)
+    if np.ptp(data) == 0:
+        return [float(data[0]), float(data[0])]
+    result = stats.bootstrap(
+        (data,),
+        np.mean,
+        n_resamples=BOOTSTRAP_RESAMPLES,
+        confidence_level=0.95,
+        method="percentile",
+        random_state=np.random.default_rng(BOOTSTRAP_SEED),
+    )
+    return [float(result.confidence_interval.low), float(result.confidence_interval.high)]
+
+
+def difference_ci(a: list[float], b: list[float]) -> list[float] | None:
+    """The bootstrap 95% interval of ``mean(a) − mean(b)``, each group's seeds resampled on their own."""
+    if len(a) < 2 or len(b) < 2:
+        return None
+    if np.ptp(a) == 0 and np.ptp(b) == 0:
+        return [float(a[0] - b[0])] * 2
+    result = stats.bootstrap(
+        (np.asarray(a, float), np.asarray(b, float)),
+        lambda x, y, axis=-1: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+        n_resamples=BOOTSTRAP_RESAMPLES,
+        confidence_level=0.95,
+        method="percentile",
+        random_state=np.random.default_rng(BOOTSTRAP_SEED),
+    )
+    return [float(result.confidence_interval.low), float(result.confidence_interval.high)]
+
+
+def welch_p(a: list[float], b: list[float]) -> float | None:
+    """Welch's t-test over two groups' seed means (0 or 1 when neither varies); None below two seeds."""
+    if len(a) < 2 or len(b) < 2:
+        return None
+    if np.ptp(a) == 0 and np.ptp(b) == 0:
+        return 1.0 if np.mean(a) == np.mean(b) else 0.0
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
 def _mean(values: list[Any]) -> float | None:
     kept = [v for v in values if v is not None]
     return float(np.mean(kept)) if kept else None
@@ -93,8 +152,57 @@ def _group(seeds: list[dict[str, Any]], failed: int) -> dict[str, Any]:
         "solved_seeds": len(reached),
         "best_of_run": _mean([s["best_of_run"] for s in seeds]),
         **{k: _mean([s[k] for s in seeds]) for k in ("held_after_solved", *_ALIGNMENT)},
+        "ci95": {k: bootstrap_ci([s[k] for s in seeds if s[k] is not None]) for k in METRICS},
         "per_seed": seeds,
     }
+
+
+def _comparisons(groups: dict[str, Any]) -> dict[str, Any]:
+    """Every PHIRL group against every other group of its dataset, on each of :data:`METRICS`."""
+    out = {}
+    for a, ga in groups.items():
+        for b, gb in groups.items():
+            same_data = a.split("/", 1)[0] == b.split("/", 1)[0]
+            if a == b or not same_data or not a.endswith("/phirl") or not ga["seeds"] or not gb["seeds"]:
+                continue
+            if b.endswith("/phirl") and b < a:  # each PHIRL pair once
+                continue
+            pair = {}
+            for metric in METRICS:
+                va = [s[metric] for s in ga["per_seed"] if s[metric] is not None]
+                vb = [s[metric] for s in gb["per_seed"] if s[metric] is not None]
+                pair[metric] = {
+                    "difference": float(np.mean(va) - np.mean(vb)) if va and vb else None,
+                    "ci95": difference_ci(va, vb),
+                    "welch_p": welch_p(va, vb),
+                }
+            out[f"{a} vs {b}"] = pair
+    return out
+
+
+def _tuning(grid: Grid, groups: dict[str, Any]) -> dict[str, Any]:
+    """Each dataset's and method's configurations ranked by ``select``; the first is the winner."""
+    out: dict[str, Any] = {}
+    for data in grid.datasets:
+        for method, configs in grid.search.items():
+            rows = []
+            for name in configs:
+                g = groups.get(f"{data}/{name}/{method}")
+                means = [None if g is None else g[metric] for metric in grid.select]
+                rows.append({"config": name, "seeds": 0 if g is None else g["seeds"], "means": means})
+            complete = [r for r in rows if r["seeds"] == len(grid.seeds)]
+            ranked = sorted(
+                complete, key=lambda r: [-(m if m is not None else -math.inf) for m in r["means"]]
+            )
+            winner = ranked[0]["config"] if ranked and len(complete) == len(rows) else None
+            out[f"{data}/{method}"] = {
+                "select": grid.select,
+                "ranking": ranked + [r for r in rows if r not in complete],
+                "winner": winner,
+                "winner_fields": configs[winner] if winner else None,
+                "budget": len(configs),
+            }
+    return out
 
 
 def _pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
@@ -125,25 +233,38 @@ def _welch_over_episodes(a: dict[str, Any], b: dict[str, Any]) -> float | None:
 
 
 def collect_results(grid: Grid, root: Path) -> dict[str, Any]:
-    """Every group's statistics and every PHIRL/AIRL pair's tests."""
+    """Every group's statistics and every PHIRL/AIRL pair's tests; with a phase, its own parts."""
     seeds: dict[str, list[dict[str, Any]]] = defaultdict(list)
     failed: dict[str, int] = defaultdict(int)
     curves: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    finished = {
+        cell: json.loads((root / cell.path / CELL_FILE).read_text())
+        for cell in grid.cells()
+        if (root / cell.path / CELL_FILE).exists()
+    }
+    refused = refused_cells(grid, root, finished) if grid.phase == "test" else {}
     for cell in grid.cells():
-        run = root / cell.path
-        if (run / CELL_FILE).exists():
-            result = json.loads((run / CELL_FILE).read_text())
-            seeds[cell.group].append({"seed": cell.seed, **_seed_stats(result)})
-            curves[cell.group].append(result["curve"])
-        elif (run / FAILED_FILE).exists():
+        if cell in finished and cell not in refused:
+            seeds[cell.group].append({"seed": cell.seed, **_seed_stats(finished[cell])})
+            curves[cell.group].append(finished[cell]["curve"])
+        elif (root / cell.path / FAILED_FILE).exists():
             failed[cell.group] += 1
     groups = {g: _group(seeds[g], failed[g]) for g in sorted(set(seeds) | set(failed))}
+    phase: dict[str, Any] = {}
+    if grid.phase:
+        phase["comparisons"] = _comparisons(groups)
+        phase["refused"] = {cell.path: reason for cell, reason in refused.items()}
+    if grid.phase == "tune":
+        phase["tuning"] = _tuning(grid, groups)
+    if grid.phase == "test":
+        record = root / PREREGISTRATION_FILE
+        phase["preregistration"] = json.loads(record.read_text()) if record.exists() else None
     pairs = {}
     for cell in grid.cells():
         phirl, airl = _swap(cell, "phirl"), _swap(cell, "airl")
         if phirl in groups and airl in groups and groups[phirl]["seeds"] and groups[airl]["seeds"]:
             pairs[phirl.rsplit("/", 1)[0]] = _pair(groups[phirl], groups[airl])
-    return {"groups": groups, "pairs": pairs, "curves": curves}
+    return {"groups": groups, "pairs": {} if grid.phase else pairs, "curves": curves, **phase}
 
 
 def _swap(cell: Cell, method: str) -> str:
@@ -177,6 +298,103 @@ def _table(groups: dict[str, Any]) -> list[str]:
             f"{_fmt(g['best_of_run'])} |"
         )
     return lines
+
+
+def _with_ci(value: float | None, ci: list[float] | None, spec: str = ".2f") -> str:
+    if value is None:
+        return "-"
+    return format(value, spec) + ("" if ci is None else f" [{ci[0]:{spec}}, {ci[1]:{spec}}]")
+
+
+def _phase_table(groups: dict[str, Any]) -> list[str]:
+    lines = [
+        "| group | seeds | success at any step [95% CI] | **success at the end** [95% CI] | "
+        "env reward [95% CI] | at the end, per seed | segment ρ (oracle) | potential ρ (oracle) | S>F |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, g in groups.items():
+        seeds = f"{g['seeds']}" + (f" (+{g['failed']} failed)" if g["failed"] else "")
+        per_seed = ", ".join(
+            f"{s['success_at_end']:.2f}" for s in g["per_seed"] if s["success_at_end"] is not None
+        )
+        ci = g["ci95"]
+        lines.append(
+            f"| {name} | {seeds} | {_with_ci(g['final_success'], ci['final_success'])} | "
+            f"**{_with_ci(g['success_at_end'], ci['success_at_end'])}** | "
+            f"{_with_ci(g['env_reward'], ci['env_reward'], '.1f')} | {per_seed} | "
+            f"{_fmt(g['segment_rho_oracle'])} | {_fmt(g['potential_rho_oracle'])} | "
+            f"{_fmt(g['success_over_failure'])} |"
+        )
+    return lines
+
+
+def _comparison_table(comparisons: dict[str, Any]) -> list[str]:
+    lines = [
+        "| comparison | Δ success at any step [95% CI], Welch p | Δ at the end [95% CI], Welch p | "
+        "Δ env reward [95% CI], Welch p |",
+        "|---|---|---|---|",
+    ]
+    for name, pair in comparisons.items():
+        cells = [
+            f"{_with_ci(pair[m]['difference'], pair[m]['ci95'], '+.1f' if m == 'env_reward' else '+.2f')}, "
+            f"p {_fmt(pair[m]['welch_p'], '.3g')}"
+            for m in METRICS
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _tuning_table(tuning: dict[str, Any]) -> list[str]:
+    lines = []
+    for name, t in tuning.items():
+        lines += [
+            f"**{name}**: {t['budget']} configurations, ranked by the mean over seeds of "
+            f"{', then '.join(t['select'])}; winner: **{t['winner'] or 'not yet (cells missing)'}**",
+            "",
+            "| configuration | seeds | " + " | ".join(t["select"]) + " |",
+            "|---|---|" + "---|" * len(t["select"]),
+        ]
+        for row in t["ranking"]:
+            mark = "**" if row["config"] == t["winner"] else ""
+            lines.append(
+                f"| {mark}{row['config']}{mark} | {row['seeds']} | "
+                + " | ".join(_fmt(m, ".3g") for m in row["means"])
+                + " |"
+            )
+        lines.append("")
+    return lines
+
+
+def _phase_markdown(grid: Grid, results: dict[str, Any]) -> str:
+    lines = [
+        f"# {'Tuning' if grid.phase == 'tune' else 'Test'} report",
+        "",
+        f"env {grid.env}, {grid.timesteps} env steps per run after any clone, seeds {grid.seeds}; the final "
+        f"policy of each run is evaluated on {grid.episodes} deterministic episodes from evaluation seed "
+        f"{grid.eval_seed}. Each figure is the mean over seeds of the per-seed result, with a seed-level "
+        "bootstrap 95% interval; comparisons give the difference of the means with its bootstrap interval "
+        "and Welch's test over the seed means. Success at the end: the task is done at the episode's last "
+        "step (on Lift: the cube is still lifted). Alignment is measured on the held-out set against the "
+        "env's oracle progress.",
+        "",
+    ]
+    record = results.get("preregistration")
+    if grid.phase == "test":
+        lines += [
+            f"Pre-registered: the grid was committed at {record['grid_commit']}; its cells ran at "
+            f"{record['code_commit']}."
+            if record
+            else "Pre-registration: no record (no cell has run).",
+            "",
+        ]
+    lines += [*_phase_table(results["groups"]), ""]
+    if results.get("tuning"):
+        lines += ["## Winners", "", *_tuning_table(results["tuning"])]
+    if results["comparisons"]:
+        lines += ["## PHIRL against every other group", "", *_comparison_table(results["comparisons"]), ""]
+    if results["refused"]:
+        lines += ["## Refused cells", ""] + [f"- {path}: {why}" for path, why in results["refused"].items()]
+    return "\n".join(lines) + "\n"
 
 
 def _markdown(grid: Grid, results: dict[str, Any]) -> str:
@@ -215,17 +433,25 @@ def _plot(name: str, curves: dict[str, list[dict[str, Any]]], out: Path) -> Path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for group, runs in sorted(curves.items()):
-        length = min(len(r["timesteps"]) for r in runs)
-        steps = np.asarray(runs[0]["timesteps"][:length])
-        values = np.asarray([r["success_rate"][:length] for r in runs])
-        (line,) = ax.plot(steps, values.mean(axis=0), label=f"{group.rsplit('/', 1)[-1]} ({len(runs)} seeds)")
-        ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2)
-    ax.set(title=f"{name}: current policy's success (mean, band: min-max over seeds)", xlabel="env steps")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend()
+    columns = [
+        c
+        for c in ("success_rate", "success_at_end_rate")
+        if all(c in r for rs in curves.values() for r in rs)
+    ]
+    fig, axes = plt.subplots(1, len(columns), figsize=(6.4 * len(columns), 3.6), squeeze=False)
+    for ax, column in zip(axes[0], columns, strict=True):
+        for group, runs in sorted(curves.items()):
+            length = min(len(r["timesteps"]) for r in runs)
+            steps = np.asarray(runs[0]["timesteps"][:length])
+            values = np.asarray([r[column][:length] for r in runs])
+            label = f"{group.rsplit('/', 1)[-1]} ({len(runs)} seeds)"
+            (line,) = ax.plot(steps, values.mean(axis=0), label=label)
+            ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2)
+        what = "success at any step" if column == "success_rate" else "success at the end"
+        ax.set(title=f"{name}: {what} (mean, band: min-max over seeds)", xlabel="env steps")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
     fig.tight_layout()
     with atomic_path(out) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -241,13 +467,17 @@ def _reward_plots(grid: Grid, root: Path) -> list[str]:
 
     files_path = root / "data" / FILES_FILE
     files = json.loads(files_path.read_text()) if files_path.exists() else {}
-    plots = []
-    for name, f in files.items():
+    plots, done = [], set()
+    for key, f in files.items():
+        name = key.split("@")[0]  # a dataset drawn per seed: its first seed's runs (one held-out set)
+        if name in done:
+            continue
+        done.add(name)
         nets = {}
         for cell in grid.cells():
             run = root / cell.path
             has_net = (run / CELL_FILE).exists() and (run / REWARD_FILE).exists()  # BC learns no reward
-            if cell.dataset == name and cell.method.upper() not in nets and has_net:
+            if files_key(grid, cell) == key and cell.method.upper() not in nets and has_net:
                 nets[cell.method.upper()] = RewardNet.load(run / REWARD_FILE)
         if not nets or not f.get("heldout_dataset"):
             continue
@@ -276,14 +506,18 @@ def write_report(grid: Grid, out: str | Path) -> dict[str, Any]:
             "timesteps": grid.timesteps,
             "episodes": grid.episodes,
             "seeds": grid.seeds,
+            "phase": grid.phase,
+            "eval_seed": grid.eval_seed,
         },
         "groups": results["groups"],
         "pairs": results["pairs"],
+        **{k: results[k] for k in ("comparisons", "refused", "tuning", "preregistration") if k in results},
         "plots": plots,
     }
     write_atomic(root / "report.json", json.dumps(report, indent=2))
-    write_atomic(root / "report.md", _markdown(grid, results) + "".join(f"\n![{p}]({p})\n" for p in plots))
+    text = _phase_markdown(grid, results) if grid.phase else _markdown(grid, results)
+    write_atomic(root / "report.md", text + "".join(f"\n![{p}]({p})\n" for p in plots))
     return report
 
 
-__all__ = ["SOLVED", "collect_results", "write_report"]
+__all__ = ["METRICS", "SOLVED", "bootstrap_ci", "collect_results", "difference_ci", "welch_p", "write_report"]

@@ -21,10 +21,10 @@ from typing import Any
 
 from phirl_gym.checkpoints import POINTER
 from phirl_gym.data import write_atomic
+from phirl_gym.errors import ConfigError
 from phirl_gym.sweep.grid import Cell, Grid
+from phirl_gym.sweep.prereg import git, preregistration
 
-#: Data seed offset of a held-out set.
-HELDOUT_SEED_OFFSET = 1000
 CELL_FILE, FAILED_FILE = "cell.json", "failed.json"
 #: Under ``<out>/data``: every dataset's files (the report reads the held-out sets from it).
 FILES_FILE = "files.json"
@@ -52,8 +52,16 @@ def _collect_and_annotate(env: str, preset: str, stem: Path, n_demos: int | None
     return str(data), str(ann)
 
 
+def files_key(grid: Grid, cell: Cell) -> str:
+    """The key of a cell's files in :func:`prepare_datasets`' map: its dataset's, per seed if drawn so."""
+    return f"{cell.dataset}@{cell.seed}" if grid.datasets[cell.dataset].per_seed else cell.dataset
+
+
 def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print) -> dict[str, Files]:
-    """Collect and annotate every preset dataset (once: existing files are reused) under ``out/data``."""
+    """Collect and annotate every preset dataset (once: existing files are reused) under ``out/data``.
+
+    Returns the files by :func:`files_key`: a dataset drawn ``per_seed`` has one entry per seed.
+    """
     folder = out / "data"
     folder.mkdir(parents=True, exist_ok=True)
     files = {}
@@ -63,27 +71,56 @@ def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print) 
                 spec.dataset or "", spec.annotations or "", spec.heldout_dataset, spec.heldout_annotations
             )
             continue
-        say(f"dataset {name}: {spec.preset}, {spec.n_demos or 'all'} demos, data seed {spec.data_seed}")
-        data, ann = _collect_and_annotate(
-            grid.env, spec.preset, folder / name, spec.n_demos, spec.data_seed, spec.fraction
-        )
         held: tuple[str | None, str | None] = (None, None)
         if spec.heldout_demos:
-            seed = spec.data_seed + HELDOUT_SEED_OFFSET
-            stem = f"{name}_heldout"
+            seed = spec.heldout_data_seed
+            stem = f"{name}_heldout" if spec.heldout_seed is None else f"{name}_heldout_seed{seed}"
             if spec.heldout_preset is not None:
                 stem = f"heldout_{spec.heldout_preset}_{spec.heldout_demos}_seed{seed}"
             preset = spec.heldout_preset or spec.preset
             held = _collect_and_annotate(grid.env, preset, folder / stem, spec.heldout_demos, seed, 1.0)
-        files[name] = Files(data, ann, *held)
+        draws = (
+            {f"{name}@{k}": spec.data_seed_of(k) for k in grid.seeds}
+            if spec.per_seed
+            else {name: spec.data_seed}
+        )
+        for key, seed in draws.items():
+            say(f"dataset {key}: {spec.preset}, {spec.n_demos or 'all'} demos, data seed {seed}")
+            stem = folder / (f"{name}_data{seed}" if spec.per_seed else name)
+            data, ann = _collect_and_annotate(grid.env, spec.preset, stem, spec.n_demos, seed, spec.fraction)
+            files[key] = Files(data, ann, *held)
     write_atomic(
         folder / FILES_FILE, json.dumps({k: dataclasses.asdict(v) for k, v in files.items()}, indent=2)
     )
     return files
 
 
-def run_cell(config: dict[str, Any], run_dir: str, episodes: int, files: Files) -> dict[str, Any]:
-    """Train (or resume) one cell, evaluate its final policy and its reward's alignment; write cell.json."""
+#: What a finished cell of a tuning or test grid keeps beside its results (the rest is deleted, so the
+#: folder can be committed): the reward net, and for a test cell the actor ``phirl evaluate`` replays.
+_KEPT_WEIGHTS = {"tune": ("reward.safetensors",), "test": ("reward.safetensors", "actor.safetensors")}
+_WEIGHTS = ("policy.zip", "policy_best.zip", "trainer.safetensors", "actor.safetensors", "reward.safetensors")
+
+
+def run_cell(
+    config: dict[str, Any],
+    run_dir: str,
+    episodes: int,
+    files: Files,
+    eval_seed: int = 0,
+    phase: str = "",
+    commit: str | None = None,
+) -> dict[str, Any]:
+    """Train (or resume) one cell, evaluate its final policy and its reward's alignment; write cell.json.
+
+    Args:
+        config: The cell's RunConfig fields.
+        run_dir: Its run directory.
+        episodes: Final-policy evaluation episodes.
+        files: Its dataset's files (the held-out set for alignment).
+        eval_seed: Seed of the final evaluation's start states.
+        phase: The grid's phase: a tuning or test cell keeps only the weights ``_KEPT_WEIGHTS`` names.
+        commit: The code's commit, recorded in ``cell.json`` (a test grid's report checks it).
+    """
     import numpy as np
 
     from phirl_gym.alignment import run_alignment
@@ -95,20 +132,27 @@ def run_cell(config: dict[str, Any], run_dir: str, episodes: int, files: Files) 
 
     run, start = Path(run_dir), time.perf_counter()
     train(RunConfig.from_dict(config), run, resume=has_checkpoint(run), progress=False)
-    evaluation = evaluate_run(run, episodes=episodes, seed=0)
+    evaluation = evaluate_run(run, episodes=episodes, seed=eval_seed)
     curve = np.genfromtxt(run / "eval_curve.csv", delimiter=",", names=True, ndmin=1)
+    columns = [
+        c for c in ("success_rate", "success_at_end_rate", "env_reward_mean") if c in curve.dtype.names
+    ]
     result = {
         "final": {
             k: evaluation[k]
             for k in ("episodes", "success_count", "success_rate", "success_at_end_rate", "env_reward_mean")
         },
-        "curve": {"timesteps": curve["timesteps"].tolist(), "success_rate": curve["success_rate"].tolist()},
+        "curve": {name: curve[name].tolist() for name in ("timesteps", *columns)},
         "seconds": round(time.perf_counter() - start, 1),
+        **({"eval_seed": eval_seed, "commit": commit} if phase else {}),
     }
     if files.heldout_dataset and files.heldout_annotations and (run / REWARD_FILE).exists():  # BC has none
         result["alignment"] = run_alignment(run, files.heldout_dataset, files.heldout_annotations)
     write_atomic(run / CELL_FILE, json.dumps(result, indent=2))
     remove_checkpoints(run)
+    if phase:
+        for name in set(_WEIGHTS) - set(_KEPT_WEIGHTS[phase]):
+            (run / name).unlink(missing_ok=True)
     return result
 
 
@@ -131,6 +175,7 @@ def run_sweep(
     workers: int | None = None,
     cell_fn: Callable[..., dict[str, Any]] = run_cell,
     say: Callable[[str], None] = print,
+    grid_file: str | os.PathLike[str] | None = None,
 ) -> dict[Cell, str]:
     """Run every unfinished cell; returns each cell's status (``done``, ``failed``, ``skipped``).
 
@@ -141,10 +186,21 @@ def run_sweep(
         workers: Parallel cells on a local cluster (default: the machine's cores).
         cell_fn: The function run per cell (tests replace it).
         say: Where progress lines go.
+        grid_file: The grid's file: a test grid must be committed there (:func:`preregistration`).
+
+    Raises:
+        ConfigError: A test grid without its file, or whose checkout is not clean or not the one its
+            first cells ran at.
     """
     import ray
 
     root = Path(out)
+    commit = preregistration(grid_file, root) if grid.phase == "test" else None
+    if grid.phase == "tune" and grid_file is not None:  # recorded where known, not required
+        try:
+            commit = git(Path(grid_file).resolve().parent, "rev-parse", "HEAD")
+        except ConfigError:
+            commit = None
     files = prepare_datasets(grid, root, say)
     status: dict[Cell, str] = {}
     todo = []
@@ -163,21 +219,30 @@ def run_sweep(
     else:
         ray.init(address=address, log_to_driver=False)
     try:
-        _dispatch(ray, grid, root, files, todo, cell_fn, status, say)
+        _dispatch(ray, grid, root, files, todo, cell_fn, status, say, commit)
     finally:
         ray.shutdown()
     return status
 
 
 def _dispatch(
-    ray: Any, grid: Grid, root: Path, files: dict[str, Files], todo: list[Cell], cell_fn, status, say
+    ray: Any,
+    grid: Grid,
+    root: Path,
+    files: dict[str, Files],
+    todo: list[Cell],
+    cell_fn,
+    status,
+    say,
+    commit: str | None,
 ):
     remote = ray.remote(num_cpus=1, max_retries=0)(cell_fn)
     pending = {}
     for cell in todo:
-        f = files[cell.dataset]
-        config = grid.run_config(cell, f.dataset, f.annotations)
-        pending[remote.remote(json.loads(config.to_json()), str(root / cell.path), grid.episodes, f)] = cell
+        f = files[files_key(grid, cell)]
+        config = json.loads(grid.run_config(cell, f.dataset, f.annotations).to_json())
+        extra = {"eval_seed": grid.eval_seed, "phase": grid.phase, "commit": commit} if grid.phase else {}
+        pending[remote.remote(config, str(root / cell.path), grid.episodes, f, **extra)] = cell
     total, start = len(pending), time.perf_counter()
     try:
         while pending:
@@ -214,6 +279,7 @@ __all__ = [
     "FAILED_FILE",
     "FILES_FILE",
     "Files",
+    "files_key",
     "prepare_datasets",
     "remove_checkpoints",
     "run_cell",
