@@ -56,7 +56,7 @@ bench: build
 # A benchmark grid runs from a git worktree at its commit, so that code changed meanwhile cannot reach it:
 # `make worktree NAME=tune-mh COMMIT=<sha>` checks the commit out under .worktrees/NAME and builds the Rust
 # extension from that checkout's own sources, beside this checkout's .venv; then
-# `PYTHONPATH=.worktrees/NAME .venv/bin/phirl sweep .worktrees/NAME/<grid> --out <folder>` runs its code.
+# `cd .worktrees/NAME && PYTHONPATH=$PWD ../../.venv/bin/phirl sweep <grid> --out <folder>` runs its code.
 worktree: setup
 	@test -n "$(NAME)" -a -n "$(COMMIT)" || { echo "usage: make worktree NAME=<name> COMMIT=<commit>"; exit 2; }
 	test -d .worktrees/$(NAME) || git worktree add --detach .worktrees/$(NAME) $(COMMIT)
@@ -65,7 +65,8 @@ worktree: setup
 	$(PY) -c "import glob, zipfile; w = zipfile.ZipFile(sorted(glob.glob('target/worktrees/$(NAME)/*.whl'))[-1]); \
 		so = next(n for n in w.namelist() if n.endswith('.so')); \
 		open('.worktrees/$(NAME)/' + so, 'wb').write(w.read(so))"
-	PYTHONPATH=.worktrees/$(NAME) $(PY) -c "import phirl_gym; print('worktree ready:', phirl_gym.__file__)"
+	cd .worktrees/$(NAME) && PYTHONPATH=$(CURDIR)/.worktrees/$(NAME) $(CURDIR)/$(PY) -c \
+		"import phirl_gym; print('worktree ready:', phirl_gym.__file__)"
 
 clean:
 	rm -rf $(VENV) target

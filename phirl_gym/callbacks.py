@@ -33,7 +33,14 @@ from phirl_gym.expert import ExpertData
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.settings import LOG_PI_MODES
 from phirl_gym.trainer import Trainer
-from phirl_gym.wrappers import ENV_REWARD, PHIRLVecReward, RewardSource, StepRecord, learned_reward
+from phirl_gym.wrappers import (
+    ENV_REWARD,
+    PHIRLVecReward,
+    RewardSource,
+    StepRecord,
+    learned_reward,
+    reward_inputs,
+)
 
 SAC_ACTION_CLIP = 1.0 - 1e-3
 
@@ -150,9 +157,20 @@ class PHIRLCallback(BaseCallback):
         return 1.0
 
     def _transitions(
-        self, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray, log_pi: np.ndarray, kind: str
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        actions: np.ndarray,
+        terminated: np.ndarray,
+        log_pi: np.ndarray,
+        kind: str,
     ) -> Transitions:
-        """The discriminator's input; records ``log π`` and ``g`` of these samples for the round's metrics."""
+        """The discriminator's input; records ``log π`` and ``g`` of these samples for the round's metrics.
+
+        A trainer whose net reads actions (GAIL's ``D(s, a)``) gets them after both observations.
+        """
+        obs = reward_inputs(self.trainer, obs, actions)
+        next_obs = reward_inputs(self.trainer, next_obs, actions)
         self._diagnostics[f"log_pi_{kind}_median"] = float(np.median(log_pi))
         self._diagnostics[f"g_{kind}_mean"] = float(np.mean(self.trainer.reward(obs)))
         if self.log_pi_floor is not None:
@@ -164,7 +182,8 @@ class PHIRLCallback(BaseCallback):
         idx = self.rng.choice(len(self.expert), size=n, replace=False)
         obs, actions = self.expert.obs[idx], self.expert.actions[idx]
         log_pi = policy_log_prob(self.model, obs, actions)
-        return self._transitions(obs, self.expert.next_obs[idx], self.expert.terminated[idx], log_pi, "demo")
+        next_obs, terminated = self.expert.next_obs[idx], self.expert.terminated[idx]
+        return self._transitions(obs, next_obs, actions, terminated, log_pi, "demo")
 
     def _round_size(self) -> int:
         config = self.trainer.config
@@ -255,12 +274,14 @@ class PPOPHIRLCallback(PHIRLCallback):
         stats = self._bookkeeping(records)
         obs = np.stack([r.obs for r in records]).reshape(-1, buffer.obs_shape[0])  # (n_steps * n_envs, D)
         next_obs = np.stack([r.next_obs for r in records]).reshape(obs.shape)
+        actions = np.stack([r.actions for r in records]).reshape(len(obs), -1)
         terminated = np.stack([r.terminated for r in records]).reshape(-1)
         old = np.stack([r.learned_reward for r in records])
-        policy = self._transitions(obs, next_obs, terminated, buffer.log_probs.reshape(-1), "policy")
+        log_pi = buffer.log_probs.reshape(-1)
+        policy = self._transitions(obs, next_obs, actions, terminated, log_pi, "policy")
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
         self._follow_trainer()
-        new = learned_reward(self.policy_reward, self.venv.reward_kind, obs, next_obs, terminated)
+        new = learned_reward(self.policy_reward, self.venv.reward_kind, obs, next_obs, terminated, actions)
         new = new.reshape(old.shape)
         if self.normalize_reward:
             self.reward_stats.update(new.reshape(-1))
@@ -340,7 +361,7 @@ class SACPHIRLCallback(PHIRLCallback):
         pick = self.rng.choice(len(obs), size=n, replace=False)
         obs, next_obs, actions, terminated = obs[pick], next_obs[pick], actions[pick], terminated[pick]
         log_pi = policy_log_prob(self.model, obs, actions)
-        policy = self._transitions(obs, next_obs, terminated, log_pi, "policy")
+        policy = self._transitions(obs, next_obs, actions, terminated, log_pi, "policy")
         metrics = self.trainer.train_round(self._expert_batch(self._round_size()), policy)
         self._follow_trainer()
         self.model.replay_buffer.reward_source = self.policy_reward

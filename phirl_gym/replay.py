@@ -100,7 +100,8 @@ class PHIRLReplayBuffer(ReplayBuffer):
         obs = samples.observations.cpu().numpy()
         next_obs = samples.next_observations.cpu().numpy()
         terminated = samples.dones.cpu().numpy().reshape(-1) * (not self.keep_terminal_potential)
-        rewards = learned_reward(self.reward_source, self.reward_kind, obs, next_obs, terminated)
+        actions = samples.actions.cpu().numpy()
+        rewards = learned_reward(self.reward_source, self.reward_kind, obs, next_obs, terminated, actions)
         return samples._replace(rewards=torch.as_tensor(rewards.reshape(-1, 1), device=self.device))
 
     def __getstate__(self) -> dict[str, Any]:

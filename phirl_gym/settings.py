@@ -138,6 +138,12 @@ _AIRL_TRAINER: dict[str, Any] = {
     "disc_trains_potential": True,
     "disc_sees_potential": True,
 }
+#: GAIL's trainer: a discriminator whose logit is ``g(s, a)`` alone (no shaping, no potential in it).
+_GAIL_TRAINER: dict[str, Any] = {
+    **{name: 0.0 for name in ("w_r", "w_rr", "w_phi", "w_rank")},
+    "disc_trains_potential": False,
+    "disc_sees_potential": False,
+}
 #: Which demos behaviour cloning uses (RunConfig.bc_demos).
 BC_DEMOS = ("all", "successful", "shortest", "ranked")
 #: The methods that train SAC on the env's own reward, with no discriminator.
@@ -163,7 +169,7 @@ _LOWEST = {
 #: The allowed values of the RunConfig fields that take one of a few.
 CHOICES: dict[str, tuple[str, ...]] = {
     "env": tuple(ENV_IDS),
-    "method": ("phirl", "airl", "bc", "dense", "sparse"),
+    "method": ("phirl", "airl", "gail", "bc", "dense", "sparse"),
     "algo": ("sac", "ppo"),
     "reward": (*REWARD_KINDS, ENV_REWARD),
     "disc_log_pi": LOG_PI_MODES,
@@ -186,7 +192,10 @@ class RunConfig:
     annotations: str = ""
     """Progress annotations (project JSON file or the authors' folder); unused by AIRL."""
     method: str = "phirl"
-    """``phirl``; ``airl`` (the same run with every shaping weight 0); ``bc`` (behaviour cloning of the
+    """``phirl``; ``airl`` (the same run with every shaping weight 0); ``gail`` (GAIL off-policy, as DAC:
+    a discriminator ``D(s, a) = σ(g(s, a))`` of states and actions, with no potential and no ``log π`` in
+    its logit, and the policy reward ``−log(1 − D)``; whole-horizon episodes only, where the successful
+    demos' held last states stand in for DAC's absorbing state); ``bc`` (behaviour cloning of the
     demos into SAC's actor for ``bc_steps`` Adam steps, default 10,000, and no RL: the baseline a user
     tries first); ``dense`` (SAC on the env's own reward, robosuite's dense one on Lift, with the demos
     and their recorded rewards in the replay buffer; no discriminator); or ``sparse`` (the same on the
@@ -357,6 +366,8 @@ class RunConfig:
             loop["demo_batch_fraction"] = 0.0
         if self.method in ENV_REWARD_METHODS:  # the env's reward over whole episodes: ending forfeits it
             loop.update(reward=ENV_REWARD, terminate_on_success=False)
+        if self.method == "gail":  # D(s, a) = σ(g(s, a)): no log π in the logit, reward −log(1 − D)
+            loop.update(reward="gail", disc_log_pi="none")
         if self.hold_success is None:  # held states only where episodes run on past success
             loop["hold_success"] = not loop.get("terminate_on_success", self.terminate_on_success)
         if self.method != "phirl":  # no reward to label for: one grid can set the step for every method
@@ -396,7 +407,7 @@ class RunConfig:
         if choice != "ranked" and self.method != "phirl":
             out["shape_warmup"] = 0
         # a share asked for where no share is kept is refused by validate(), not dropped, except where
-        # the method itself clones every demo (AIRL, dense and sparse without bc_demos)
+        # the method itself clones every demo (AIRL, GAIL, dense and sparse without bc_demos)
         asked = self.bc_keep is not None and (self.bc_demos is not None or self.method in ("phirl", "bc"))
         if choice in ("all", "successful") and not asked:
             out["bc_keep"] = 1.0
@@ -409,8 +420,10 @@ class RunConfig:
         """
         self._check_choices()
         config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
-        if self.method == "airl":
-            config = dataclasses.replace(config, **_AIRL_TRAINER)
+        if self.method in ("airl", "gail"):
+            config = dataclasses.replace(
+                config, **(_AIRL_TRAINER if self.method == "airl" else _GAIL_TRAINER)
+            )
         return config
 
     def ranking_trainer_config(self) -> TrainerConfig:
@@ -463,6 +476,18 @@ class RunConfig:
             )
         if resolved.reward == ENV_REWARD and self.method not in ENV_REWARD_METHODS:  # they resolve to it
             raise ConfigError(f"reward: {ENV_REWARD!r} is methods dense's and sparse's reward, no other's")
+        if resolved.reward == "gail" and self.method != "gail":  # gail resolves to it
+            raise ConfigError(
+                "reward: 'gail' is method gail's reward (a discriminator of states and actions)"
+            )
+        if self.method == "gail" and resolved.terminate_on_success:
+            raise ConfigError(
+                "terminate_on_success: method gail's reward −log(1 − D) is never negative, so ending an "
+                "episode at success would forfeit reward (DAC's absorbing states are not implemented); "
+                "run whole-horizon episodes"
+            )
+        if self.method == "gail" and self.algo != "sac":
+            raise ConfigError("method gail: an off-policy baseline (DAC); set algo sac")
         self._check_online_demos()
 
     def sac_schedule(self) -> tuple[int, int]:

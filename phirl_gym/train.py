@@ -57,7 +57,7 @@ from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.run_files import ACTOR_FILE, BC_DEMOS_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.settings import ENV_REWARD_METHODS, RunConfig
-from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
+from phirl_gym.wrappers import ACTION_KEY, EndAtSuccess, PHIRLVecReward, reward_inputs
 
 
 @dataclass
@@ -211,6 +211,19 @@ def _success_rewards(demos: Demonstrations) -> np.ndarray:
     return np.where(rewards >= scale * (1 - 1e-4), scale, 0.0).astype(np.float32)
 
 
+def _new_trainer(config: RunConfig, demos: Demonstrations) -> Trainer:
+    """The run's fresh trainer: its net reads the states, or for GAIL each state followed by the action."""
+    expert, keys = demos.expert, list(demos.obs_keys)
+    if config.method != "gail":
+        trainer = Trainer(demos.obs_dim, config.trainer_config(), keys)
+        trainer.set_demo_range(np.concatenate([expert.obs, expert.next_obs]))
+        return trainer
+    trainer = Trainer(demos.obs_dim + expert.actions.shape[1], config.trainer_config(), [*keys, ACTION_KEY])
+    inputs = [reward_inputs(trainer, x, expert.actions) for x in (expert.obs, expert.next_obs)]
+    trainer.set_demo_range(np.concatenate(inputs))
+    return trainer
+
+
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
     """Trainer, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
     annotations = config.annotations if config.method == "phirl" else None
@@ -224,11 +237,7 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         _check_recorded_rewards(demos)
     if config.method == "sparse":
         demos.expert.rewards = _success_rewards(demos)
-    if checkpoint is None:
-        trainer = Trainer(demos.obs_dim, config.trainer_config(), demos.obs_keys)
-        trainer.set_demo_range(np.concatenate([demos.expert.obs, demos.expert.next_obs]))
-    else:
-        trainer = Trainer.load(checkpoint.trainer_path)
+    trainer = _new_trainer(config, demos) if checkpoint is None else Trainer.load(checkpoint.trainer_path)
     if config.reward == "f_neg_top":
         trainer.set_level_anchors(*demos.level_anchors())
     trainer.add_annotated_demos(demos.annotated)

@@ -38,6 +38,32 @@ RewardSource = RewardNet | Trainer
 ENV_REWARD: RewardKind = "env"
 
 
+#: The last obs key of a reward net that reads the action too (GAIL's discriminator ``D(s, a)``): it reads
+#: each observation followed by the action taken there.
+ACTION_KEY = "action"
+
+
+def reward_inputs(source: RewardSource, obs: np.ndarray, actions: np.ndarray | None) -> np.ndarray:
+    """What ``source`` reads of a batch: the observations, followed by the actions if it reads them.
+
+    A net reads the actions when its ``obs_dim`` is wider than the observations (``method = "gail"``).
+
+    Raises:
+        ShapeError: The net reads actions and none (or actions of the wrong width) are given.
+    """
+    obs = np.asarray(obs, np.float32)
+    if obs.ndim != 2 or source.obs_dim == obs.shape[1]:
+        return obs
+    if actions is None:
+        raise ShapeError(
+            f"the reward model reads {source.obs_dim} values per step, observations and actions; the "
+            f"observations have {obs.shape[1]} and no actions were given"
+        )
+    return np.ascontiguousarray(
+        np.concatenate([obs, np.asarray(actions, np.float32).reshape(len(obs), -1)], 1)
+    )
+
+
 def _env_obs_keys(env: gym.Env | VecEnv) -> list[str] | None:
     base = env.unwrapped if isinstance(env, gym.Env) else None
     if base is None and isinstance(env, VecEnv):
@@ -47,23 +73,35 @@ def _env_obs_keys(env: gym.Env | VecEnv) -> list[str] | None:
     return list(keys) if keys is not None else None
 
 
-def check_compatible(source: RewardSource, observation_space: gym.Space, obs_keys: list[str] | None) -> None:
-    """Raise ShapeError when a reward model cannot score this environment's observations.
+def check_compatible(
+    source: RewardSource,
+    observation_space: gym.Space,
+    obs_keys: list[str] | None,
+    action_space: gym.Space | None = None,
+) -> None:
+    """Raise ShapeError when a reward model cannot score this environment's observations (and actions).
 
     Args:
         source: The reward net or trainer.
         observation_space: The environment's observation space (a flat Box).
         obs_keys: The environment's observation keys, when it has them.
+        action_space: The environment's action space: a net that reads actions (its last obs key
+            :data:`ACTION_KEY`) reads its observations followed by the actions.
     """
     shape = getattr(observation_space, "shape", None)
     if shape is None or len(shape) != 1:
         raise ShapeError(f"PHIRL rewards need a flat Box observation space, got {observation_space}")
-    if shape[0] != source.obs_dim:
-        raise ShapeError(
-            f"the reward model expects obs_dim {source.obs_dim} but the environment's observations have "
-            f"{shape[0]} values"
-        )
     model_keys = source.reward_net().obs_keys if isinstance(source, Trainer) else source.obs_keys
+    reads_actions = bool(model_keys) and list(model_keys)[-1] == ACTION_KEY
+    width = shape[0] + (int(np.prod(getattr(action_space, "shape", ()) or (0,))) if reads_actions else 0)
+    if width != source.obs_dim:
+        what = "observations and actions" if reads_actions else "observations"
+        raise ShapeError(
+            f"the reward model expects obs_dim {source.obs_dim} but the environment's {what} have "
+            f"{width} values"
+        )
+    if reads_actions:
+        model_keys = list(model_keys)[:-1]
     if model_keys is not None and obs_keys is not None and list(model_keys) != list(obs_keys):
         raise ShapeError(
             f"the reward model was trained on obs_keys {model_keys} but the environment has {obs_keys}"
@@ -71,19 +109,27 @@ def check_compatible(source: RewardSource, observation_space: gym.Space, obs_key
 
 
 def learned_reward(
-    source: RewardSource, kind: RewardKind, obs: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray
+    source: RewardSource,
+    kind: RewardKind,
+    obs: np.ndarray,
+    next_obs: np.ndarray,
+    terminated: np.ndarray,
+    actions: np.ndarray | None = None,
 ) -> np.ndarray:
     """The policy's reward for a batch (``RunConfig.reward``), computed by the core in one call.
 
     ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
     (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``), or that with ``h`` taken at states clipped to the
     demonstrations' range, plus the potential's level (``"f_neg_level"``: ``log σ(g) + γ ĥ(s') − ĥ(s) +
-    w · ĥ(s')``, ``ĥ = clipped_potential``, ``w`` the net's ``level_weight``).
+    w · ĥ(s')``, ``ĥ = clipped_potential``, ``w`` the net's ``level_weight``), or GAIL's
+    ``−log(1 − D) = softplus(g)`` (``"gail"``). A net that reads actions gets ``actions`` after both the
+    observations and the next ones (:func:`reward_inputs`).
 
     Raises:
         ConfigError: ``kind`` is not one of :data:`REWARD_KINDS`.
         ShapeError, InvalidValueError: Inputs of the wrong shape or lengths, or non-finite values.
     """
+    obs, next_obs = reward_inputs(source, obs, actions), reward_inputs(source, next_obs, actions)
     return source.policy_reward(kind, obs, next_obs, terminated)
 
 
@@ -178,7 +224,7 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self, reward_model=recorded, reward=reward)
         gym.Wrapper.__init__(self, env)
         self.reward_net = load_reward_model(reward_model)
-        check_compatible(self.reward_net, env.observation_space, _env_obs_keys(env))
+        check_compatible(self.reward_net, env.observation_space, _env_obs_keys(env), env.action_space)
         self.reward_kind: RewardKind = reward
         self._last_obs: np.ndarray | None = None
         self._spec_is_the_envs = False
@@ -219,6 +265,7 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._last_obs[None],
             np.asarray(obs, dtype=np.float32)[None],
             np.array([terminated], dtype=np.float32),
+            np.asarray(action, dtype=np.float32)[None],
         )
         self._last_obs = np.asarray(obs, dtype=np.float32)
         return obs, float(reward[0]), terminated, truncated, info
@@ -277,7 +324,7 @@ class PHIRLVecReward(VecEnvWrapper):
         keep_terminal_potential: bool = False,
     ) -> None:
         super().__init__(venv)
-        check_compatible(source, venv.observation_space, _env_obs_keys(venv))
+        check_compatible(source, venv.observation_space, _env_obs_keys(venv), venv.action_space)
         self.source = source
         self.keep_terminal_potential = keep_terminal_potential
         self.reward_kind: RewardKind = reward
@@ -315,7 +362,9 @@ class PHIRLVecReward(VecEnvWrapper):
         if self.reward_kind == ENV_REWARD:
             rewards = np.asarray(env_rewards, np.float32)
         else:
-            rewards = learned_reward(self.source, self.reward_kind, self._last_obs, next_obs, terminated)
+            rewards = learned_reward(
+                self.source, self.reward_kind, self._last_obs, next_obs, terminated, self._actions
+            )
         self.records.append(
             StepRecord(
                 self._last_obs,

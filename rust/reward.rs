@@ -16,7 +16,8 @@ pub const LEGACY_LEVEL_WEIGHT: f32 = 0.1;
 /// γh' − h` (never above the potential part); `f_neg_level = log σ(g) + γĥ' − ĥ + w·ĥ'`, with `ĥ` the
 /// potential at the state clipped to the demonstrations' range and `w` = [`RewardNet::level_weight`];
 /// `f_neg_top = log σ(g) + γĥ' − ĥ + w·max(ĥ' − t, 0)`, the level paid only above the threshold `t` of
-/// [`RewardNet::level_threshold`] (near success).
+/// [`RewardNet::level_threshold`] (near success); or `gail = −log(1 − σ(g)) = softplus(g)`, GAIL's reward of
+/// a discriminator whose logit is `g` alone (a net that reads the action too, `D(s, a) = σ(g(s, a))`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PolicyReward {
     F,
@@ -24,16 +25,18 @@ pub enum PolicyReward {
     FNeg,
     FNegLevel,
     FNegTop,
+    Gail,
 }
 
 impl PolicyReward {
     /// Every kind with its name, in the order users see them.
-    pub const ALL: [(&'static str, PolicyReward); 5] = [
+    pub const ALL: [(&'static str, PolicyReward); 6] = [
         ("f", PolicyReward::F),
         ("g", PolicyReward::G),
         ("f_neg", PolicyReward::FNeg),
         ("f_neg_level", PolicyReward::FNegLevel),
         ("f_neg_top", PolicyReward::FNegTop),
+        ("gail", PolicyReward::Gail),
     ];
 
     pub fn parse(name: &str) -> Result<Self> {
@@ -50,6 +53,11 @@ impl PolicyReward {
 /// `log σ(x) = −softplus(−x)`, stable for large `|x|`.
 fn log_sigmoid(x: f32) -> f32 {
     x.min(0.0) - (-x.abs()).exp().ln_1p()
+}
+
+/// `softplus(x) = log(1 + eˣ) = −log(1 − σ(x))`, stable for large `|x|`.
+fn softplus(x: f32) -> f32 {
+    -log_sigmoid(-x)
 }
 
 /// The trainable tensors: reward MLP `g` and potential MLP `h`. Gradients and Adam moments use the
@@ -245,6 +253,7 @@ impl RewardNet {
         let g = self.params.reward.forward(&x.view());
         let (x, x_next) = match kind {
             PolicyReward::G => return Ok(g),
+            PolicyReward::Gail => return Ok(g.mapv(softplus)),
             PolicyReward::FNegLevel | PolicyReward::FNegTop => {
                 (self.clipped_inputs(obs), self.clipped_inputs(next_obs))
             }
@@ -391,17 +400,19 @@ mod tests {
         let (hc, hcn) =
             (net.clipped_potential(&obs.view()).expect("ok"), net.clipped_potential(&next.view()).expect("ok"));
         let reward = |kind| net.policy_reward(kind, &obs.view(), &next.view(), &done.view()).expect("ok");
-        let (f, g_only, f_neg, level) = (
+        let (f, g_only, f_neg, level, gail) = (
             reward(PolicyReward::F),
             reward(PolicyReward::G),
             reward(PolicyReward::FNeg),
             reward(PolicyReward::FNegLevel),
+            reward(PolicyReward::Gail),
         );
         for i in 0..3 {
             let live = 1.0 - done[i];
             let log_sig = -(1.0 + (-g[i]).exp()).ln();
             assert!((f[i] - (g[i] + 0.9 * live * hn[i] - h[i])).abs() < 1e-5);
             assert_eq!(g_only[i], g[i]);
+            assert!((gail[i] - (1.0 + g[i].exp()).ln()).abs() < 1e-5);
             assert!((f_neg[i] - (log_sig + 0.9 * live * hn[i] - h[i])).abs() < 1e-5);
             let expected = log_sig + 0.9 * live * hcn[i] - hc[i] + 0.37 * hcn[i];
             assert!((level[i] - expected).abs() < 1e-5);
@@ -475,6 +486,16 @@ mod tests {
         }
         assert!((log_sigmoid(0.0) + std::f32::consts::LN_2).abs() < 1e-6);
         assert!((log_sigmoid(-200.0) + 200.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn softplus_stays_finite_and_never_negative() {
+        for x in [-200.0f32, -20.0, -1.0, 0.0, 1.0, 20.0, 200.0] {
+            let y = softplus(x);
+            assert!(y.is_finite() && y >= 0.0, "softplus({x}) = {y}");
+        }
+        assert!((softplus(0.0) - std::f32::consts::LN_2).abs() < 1e-6);
+        assert!((softplus(200.0) - 200.0).abs() < 1e-3);
     }
 
     #[test]

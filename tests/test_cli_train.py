@@ -181,7 +181,7 @@ def test_missing_env_or_dataset_is_one_line(capsys, tmp_path):
     one_line_error(
         capsys, ["train", "--env", "pointlift", "--method", "airl", "--out", out], "dataset is required"
     )
-    one_line_error(capsys, [*BASE, "--method", "gail", "--out", out], "method", "gail")
+    one_line_error(capsys, [*BASE, "--method", "nope", "--out", out], "method", "nope")
 
 
 def test_a_malformed_config_is_one_line_in_a_subprocess(tmp_path):

@@ -349,6 +349,7 @@ def test_policy_rewards_match_in_every_backend_snapshot_and_file(kind, tmp_path)
         "f_neg_top": log_sigmoid
         + potential_part
         + twin.config.level_weight * np.maximum(h_next - threshold, 0),
+        "gail": np.log1p(np.exp(g)),
     }[kind]
     twin.save(tmp_path / "torch.safetensors")
     sources = {

@@ -203,7 +203,7 @@ def test_tune_and_test_grids_that_draw_apart_load_and_each_seed_has_its_own_data
         ({"phase": "probe"}, "phase: must be one of"),
         ({"phase": ""}, "search: a tuning grid"),
         ({"select": ["luck"]}, "select"),
-        ({"search": {"phirl": SEARCH, "gail": SEARCH}}, "search.gail: not a method"),
+        ({"search": {"phirl": SEARCH, "nope": SEARCH}}, "search.nope: not a method"),
         ({"search": {"phirl": {"x": {"reward": "nice"}}}}, "search.phirl.x: reward must be one of"),
         ({"search": {"phirl": {"x": {"seed": 4}}}}, "search.phirl.x.seed: set by the grid"),
         ({"variants": {"v": {"reward": "f"}}}, "variants: a tuning grid's columns are its search space"),
@@ -365,3 +365,58 @@ def test_the_bootstrap_interval_is_the_percentiles_of_the_resampled_seed_means()
     assert welch_p(values, [0.0, 0.1, 0.2]) == pytest.approx(
         __import__("scipy").stats.ttest_ind(values, [0.0, 0.1, 0.2], equal_var=False).pvalue
     )
+
+
+# --- GAIL off-policy (DAC): a discriminator of states and actions -----------------------------------------
+
+
+def test_gail_resolves_to_a_state_action_discriminator_and_refuses_ending_at_success():
+    config = RunConfig(env="lift", dataset="d.hdf5", method="gail").resolved()
+    assert (config.reward, config.disc_log_pi, config.bc_demos, config.shape_warmup) == (
+        "gail",
+        "none",
+        "all",
+        0,
+    )
+    trainer = config.trainer_config()
+    assert (
+        not trainer.shaping_enabled and not trainer.disc_sees_potential and not trainer.disc_trains_potential
+    )
+    with pytest.raises(ConfigError, match="terminate_on_success: method gail"):
+        RunConfig(dataset="d.hdf5", method="gail", terminate_on_success=True).validate()
+    with pytest.raises(ConfigError, match="reward: 'gail' is method gail's"):
+        RunConfig(dataset="d.hdf5", annotations="a.json", reward="gail").validate()
+
+
+def test_gail_learns_a_reward_of_states_and_actions_that_pays_the_demos_actions(tiny_data, tmp_path):
+    import gymnasium as gym
+
+    from phirl_gym import RewardNet
+    from phirl_gym.expert import load_demonstrations
+    from phirl_gym.train import train
+    from phirl_gym.wrappers import ACTION_KEY, PHIRLReward, learned_reward
+
+    data, _ = tiny_data
+    fields = {
+        "dataset": str(data),
+        "method": "gail",
+        "timesteps": 800,
+        "eval_every": 0,
+        "checkpoint_every": 0,
+    }
+    run = train(RunConfig.from_dict(fields), tmp_path / "gail", progress=False)
+    net = RewardNet.load(run / "reward.safetensors")
+    demos = load_demonstrations("phirl_gym/PointLift-v0", data).expert
+    assert net.obs_dim == demos.obs.shape[1] + demos.actions.shape[1] and net.obs_keys[-1] == ACTION_KEY
+    random = np.random.default_rng(0).uniform(-1, 1, demos.actions.shape).astype(np.float32)
+    paid = [
+        learned_reward(net, "gail", demos.obs, demos.next_obs, demos.terminated, actions).mean()
+        for actions in (demos.actions, random)
+    ]
+    assert min(paid) >= 0 and paid[0] > paid[1]  # −log(1 − D): the demos' own actions pay more
+    env = PHIRLReward(gym.make("phirl_gym/PointLift-v0"), run)  # the wrapper hands it the actions too
+    env.reset(seed=0)
+    _, reward, *_ = env.step(env.action_space.sample())
+    assert env.reward_kind == "gail" and reward >= 0
+    with pytest.raises(Exception, match="no actions were given"):
+        learned_reward(net, "gail", demos.obs, demos.next_obs, demos.terminated)

@@ -39,7 +39,7 @@ TINY = {
         ({"config": {"seed": 3}}, "config.seed"),
         ({"config": {"eval_every": "often"}}, "config.eval_every"),
         ({"variants": {"v": {"disc_log_pi": "sometimes"}}}, "disc_log_pi"),
-        ({"methods": ["gail"]}, "method"),
+        ({"methods": ["nope"]}, "method"),
         ({"config": {"trainer": {"disc_lr": -1.0}}}, "trainer: disc_lr must be a positive number"),
         (
             {"variants": {"v": {"trainer": {"disc_sees_potential": False, "disc_trains_potential": True}}}},

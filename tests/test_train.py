@@ -46,7 +46,7 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
     ("fields", "word"),
     [
         ({"env": "cartpole"}, "env"),
-        ({"method": "gail"}, "method"),
+        ({"method": "nope"}, "method"),
         ({"timesteps": 0}, "timesteps"),
         ({"update_every": 0}, "update_every"),
         ({"policy_window": -5}, "policy_window"),

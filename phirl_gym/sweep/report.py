@@ -476,7 +476,8 @@ def _reward_plots(grid: Grid, root: Path) -> list[str]:
         nets = {}
         for cell in grid.cells():
             run = root / cell.path
-            has_net = (run / CELL_FILE).exists() and (run / REWARD_FILE).exists()  # BC learns no reward
+            # BC learns no reward; GAIL's reads actions, not the demos' states alone
+            has_net = (run / CELL_FILE).exists() and (run / REWARD_FILE).exists() and cell.method != "gail"
             if files_key(grid, cell) == key and cell.method.upper() not in nets and has_net:
                 nets[cell.method.upper()] = RewardNet.load(run / REWARD_FILE)
         if not nets or not f.get("heldout_dataset"):

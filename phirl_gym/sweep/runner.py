@@ -57,7 +57,12 @@ def files_key(grid: Grid, cell: Cell) -> str:
     return f"{cell.dataset}@{cell.seed}" if grid.datasets[cell.dataset].per_seed else cell.dataset
 
 
-def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print) -> dict[str, Files]:
+def print_now(line: str) -> None:
+    """Prints a progress line at once, so a log file written under nohup keeps up."""
+    print(line, flush=True)
+
+
+def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print_now) -> dict[str, Files]:
     """Collect and annotate every preset dataset (once: existing files are reused) under ``out/data``.
 
     Returns the files by :func:`files_key`: a dataset drawn ``per_seed`` has one entry per seed.
@@ -146,7 +151,9 @@ def run_cell(
         "seconds": round(time.perf_counter() - start, 1),
         **({"eval_seed": eval_seed, "commit": commit} if phase else {}),
     }
-    if files.heldout_dataset and files.heldout_annotations and (run / REWARD_FILE).exists():  # BC has none
+    # BC and SAC on the env's reward learn none; GAIL's reads actions, not the states progress is of
+    ranks = (run / REWARD_FILE).exists() and config.get("method") != "gail"
+    if files.heldout_dataset and files.heldout_annotations and ranks:
         result["alignment"] = run_alignment(run, files.heldout_dataset, files.heldout_annotations)
     write_atomic(run / CELL_FILE, json.dumps(result, indent=2))
     remove_checkpoints(run)
@@ -174,7 +181,7 @@ def run_sweep(
     address: str | None = None,
     workers: int | None = None,
     cell_fn: Callable[..., dict[str, Any]] = run_cell,
-    say: Callable[[str], None] = print,
+    say: Callable[[str], None] = print_now,
     grid_file: str | os.PathLike[str] | None = None,
 ) -> dict[Cell, str]:
     """Run every unfinished cell; returns each cell's status (``done``, ``failed``, ``skipped``).

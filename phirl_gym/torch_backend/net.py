@@ -142,6 +142,8 @@ class TorchRewardNet(nn.Module):
         g = self.g(self.normalize(obs))
         if kind == "g":
             return g
+        if kind == "gail":
+            return torch.nn.functional.softplus(g)
         level = kind in ("f_neg_level", "f_neg_top")
         if level and demo_range is not None:
             obs, next_obs = torch.clamp(obs, *demo_range), torch.clamp(next_obs, *demo_range)
