@@ -1,0 +1,85 @@
+"""Golden runs: short fixed-seed runs must reproduce, value for value, the curves committed in tests/golden.
+
+They pin a run's behaviour across refactors: the same config gives the same run. ``PHIRL_WRITE_GOLDEN=1``
+rewrites the files (only when a change of behaviour is intended, and said so in its commit).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from phirl_gym.data.annotate import annotate
+from phirl_gym.data.collect import collect
+from phirl_gym.settings import RunConfig
+from phirl_gym.train import train
+
+GOLDEN = Path(__file__).parent / "golden"
+#: Columns that measure the machine, not the run.
+_TIMING = {"seconds"}
+#: Each golden run: its env, the dataset drawn for it, and the run's fields.
+RUNS: dict[str, dict[str, Any]] = {
+    "pointlift_phirl": {
+        "env": "pointlift",
+        "data": ("mh", 12, 0.25),
+        "fields": {"method": "phirl", "timesteps": 1500, "eval_every": 500, "eval_episodes": 4},
+    },
+    "pointlift_airl": {
+        "env": "pointlift",
+        "data": ("mh", 12, 0.25),
+        "fields": {"method": "airl", "timesteps": 1000, "eval_every": 500, "eval_episodes": 4},
+    },
+    # Lift's defaults (the ranked clone, its BC term, demos in half of every batch, two envs in their own
+    # processes with overlapped updates) on a short horizon
+    "lift_phirl": {
+        "env": "lift",
+        "data": ("mh", 6, 0.5),
+        "fields": {
+            "method": "phirl",
+            "timesteps": 1400,
+            "horizon": 100,
+            "bc_steps": 200,
+            "eval_every": 700,
+            "eval_episodes": 1,
+            "update_every": 200,
+            "algo_kwargs": {"learning_starts": 800},
+        },
+    },
+}
+for _method in ("dense", "gail"):
+    RUNS[f"lift_{_method}"] = {
+        **RUNS["lift_phirl"],
+        "fields": {**RUNS["lift_phirl"]["fields"], "method": _method},
+    }
+#: The curves a golden run is compared on.
+CURVES = ("eval_curve.csv", "metrics.csv")
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return [{k: v for k, v in row.items() if k not in _TIMING} for row in csv.DictReader(f)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(RUNS))
+def test_a_golden_run_reproduces_its_committed_curves(name, tmp_path):
+    spec = RUNS[name]
+    preset, n_demos, fraction = spec["data"]
+    data, ann = tmp_path / "d.hdf5", tmp_path / "a.json"
+    collect(spec["env"], preset, data, n_demos=n_demos, seed=0, progress=False)
+    annotate(data, ann, fraction=fraction, seed=0, progress=False)
+    config = RunConfig(env=spec["env"], dataset=str(data), annotations=str(ann), seed=0, **spec["fields"])
+    run = train(config, tmp_path / "run", progress=False)
+    if os.environ.get("PHIRL_WRITE_GOLDEN") == "1":
+        (GOLDEN / name).mkdir(parents=True, exist_ok=True)
+        for file in CURVES:
+            if (run / file).exists():
+                (GOLDEN / name / file).write_text((run / file).read_text())
+    written = [file for file in CURVES if (run / file).exists()]
+    assert written == [file for file in CURVES if (GOLDEN / name / file).exists()], name
+    for file in written:
+        assert _rows(run / file) == _rows(GOLDEN / name / file), f"{name}/{file} differs from tests/golden"
