@@ -1,12 +1,16 @@
-"""The grids of the published results still describe the runs they hold.
+"""The committed results: the benchmark's grids still describe their cells, and the probes stay small.
 
-A grid sets only what it varies, so a change of the defaults changes what it would run. The grids the
-README and docs/experiments.md quote pin what later defaults changed; this checks, for every stored cell,
-that its grid resolved today gives the config the cell ran with (its ``config.json``).
+A grid sets only what it varies, so a change of the defaults changes what it would run. For every stored
+cell of a benchmark grid (``results/benchmark/<env>/<phase>/grid.toml``), the grid resolved today must
+give the config the cell ran with (its ``config.json``).
+
+Every other folder of ``results/`` is a probe (docs/probes.md): it keeps its grid, its report and its
+numbers (``cells.csv``, ``curves.csv``), not per-cell files, plots or weights; those are in git history.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -17,43 +21,124 @@ from phirl_gym.sweep.grid import load_grid
 from phirl_gym.train import resolve
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
-#: Grids whose every cell ran from the grid as it stands; ``pointlift_decay``'s AIRL cells were copied
-#: from ``pointlift_fast`` (AIRL runs no shaping step; docs/experiments.md, section 26), so only its PHIRL
-#: cells are its own.
-GRIDS = {
-    "pointlift_fast": ("phirl", "airl"),
-    "pointlift_decay": ("phirl",),
-    "pointlift_kappa": ("phirl", "airl"),
-    "pointlift_kappa30": ("phirl", "airl"),
-    "pointlift_clip": ("phirl", "airl"),
-    "pointlift_clip_ph": ("phirl", "airl"),
-    "pointlift_online": ("phirl", "airl"),
-    "pointlift_online6000": ("phirl", "airl"),
-    "pointlift_online_decay": ("phirl", "airl"),
-    "pointlift_whole": ("phirl", "airl"),
-    "pointlift_whole_mh10": ("phirl", "airl"),
-    "pointlift_top": ("phirl", "airl"),
-    "pointlift_top_mh10": ("phirl", "airl"),
-    "lift": ("phirl", "airl", "bc", "dense"),
-    "lift_whole": ("phirl", "airl"),
-    "lift_bc_ranked": ("bc",),
-    "lift_hold": ("phirl", "airl"),
-}
+BENCHMARK = RESULTS / "benchmark"
+BENCHMARK_GRIDS = sorted(BENCHMARK.glob("*/*/grid.toml"))
 #: Set per machine: the data files.
 NOT_COMPARED = {"dataset", "annotations"}
 
+PROBES = sorted(p for p in RESULTS.iterdir() if p.is_dir() and p.name != "benchmark")
+PROBE_GRIDS = sorted(g.parent for probe in PROBES for g in probe.rglob("grid.toml"))
+#: Probe grids without a report of their own: the Lift probes, described by ``lift_probes/README.md``,
+#: and a PointLift probe whose last seeds were stopped before a report (docs/experiments.md, section 21).
+NO_REPORT = {f"lift_probes/l{i}" for i in range(1, 19)} | {"pointlift_probes/clip03"}
+#: Probe folders of task-blind controls: summaries only, no grid (docs/experiments.md, sections 5, 13, 18).
+SUMMARIES_ONLY = {"pointlift_control"}
+#: What a probe keeps: grids, reports, summaries and the two tables.
+KEPT_SUFFIXES = {".toml", ".md", ".json", ".csv"}
+#: The files a cell of a sweep writes; none of them stays in a probe.
+PER_CELL = {
+    "config.json",
+    "eval.json",
+    "cell.json",
+    "eval_curve.csv",
+    "metrics.csv",
+    "bc_demos.json",
+    "alignment.json",
+}
+#: Never committed (.gitignore): a sweep's data and unfinished cells' checkpoints.
+IGNORED_DIRS = {"data"}
+MAX_BYTES = 40 * 1024 * 1024
 
-@pytest.mark.parametrize("name", sorted(GRIDS))
-def test_each_published_grid_resolves_to_the_configs_its_cells_ran_with(name):
-    grid = load_grid(RESULTS / name / "grid.toml")
-    checked = 0
+
+def _name(folder: Path) -> str:
+    return folder.relative_to(RESULTS).as_posix()
+
+
+def test_the_benchmark_has_grids():
+    assert BENCHMARK_GRIDS, f"no grid under {BENCHMARK}"
+
+
+@pytest.mark.parametrize("path", BENCHMARK_GRIDS, ids=lambda p: _name(p.parent))
+def test_each_benchmark_grid_resolves_to_the_configs_its_cells_ran_with(path):
+    grid = load_grid(path)
     for cell in grid.cells():
-        path = RESULTS / name / cell.path / "config.json"
-        if cell.method not in GRIDS[name] or not path.exists():
+        stored_path = path.parent / cell.path / "config.json"
+        if not stored_path.exists():
             continue
-        stored = resolve(RunConfig.from_stored(json.loads(path.read_text())))
+        stored = resolve(RunConfig.from_stored(json.loads(stored_path.read_text())))
         fresh = resolve(grid.run_config(cell, stored.dataset, stored.annotations))
         diff = stored.differences(fresh, ignore=NOT_COMPARED)
-        assert not diff, f"{name}/{cell.path}: {diff}"
-        checked += 1
-    assert checked >= 5, f"{name}: only {checked} stored cells"
+        assert not diff, f"{_name(path.parent)}/{cell.path}: {diff}"
+
+
+def test_every_stored_benchmark_cell_is_a_cell_of_its_grid():
+    for path in BENCHMARK_GRIDS:
+        cells = {cell.path for cell in load_grid(path).cells()}
+        for config in path.parent.rglob("config.json"):
+            cell = config.parent.relative_to(path.parent).as_posix()
+            if cell.split("/")[0] in IGNORED_DIRS:
+                continue
+            assert cell in cells, f"{_name(path.parent)}/{cell} is not a cell of its grid"
+
+
+def test_the_probes_are_there():
+    assert len(PROBES) >= 25, [p.name for p in PROBES]
+    assert len(PROBE_GRIDS) >= 70, len(PROBE_GRIDS)
+
+
+@pytest.mark.parametrize("probe", PROBES, ids=lambda p: p.name)
+def test_each_probe_folder_is_a_grid_or_holds_grids(probe):
+    if probe.name in SUMMARIES_ONLY:
+        files = [p for p in probe.rglob("*") if p.is_file()]
+        assert files and all(p.suffix == ".json" for p in files), _name(probe)
+        return
+    inside = [g for g in PROBE_GRIDS if g == probe or probe in g.parents]
+    assert inside, f"{_name(probe)} holds no grid"
+
+
+@pytest.mark.parametrize("grid", PROBE_GRIDS, ids=_name)
+def test_each_probe_grid_keeps_its_report_and_its_numbers(grid):
+    name = _name(grid)
+    if name in NO_REPORT:
+        assert not (grid / "report.md").exists(), f"{name} has a report now: drop it from NO_REPORT"
+    else:
+        assert (grid / "report.md").is_file(), f"{name}: no report.md"
+        report = (grid / "report.md").read_text()
+        assert ".png)" not in report, f"{name}/report.md shows a plot that left the tree"
+    for table in ("cells.csv", "curves.csv"):
+        with (grid / table).open(newline="") as f:
+            rows = list(csv.reader(f))
+        assert rows and rows[0][0] == "cell", f"{name}/{table}: no header starting with 'cell'"
+        assert len(rows) > 1, f"{name}/{table}: no rows"
+    for sub in grid.iterdir():  # cells are rows of cells.csv, not folders
+        if sub.is_dir():
+            assert (sub / "grid.toml").exists(), f"{name}/{sub.name}: a folder that is not a grid"
+
+
+@pytest.mark.parametrize("probe", PROBES, ids=lambda p: p.name)
+def test_probes_keep_no_weights_plots_or_per_cell_files(probe):
+    for path in probe.rglob("*"):
+        if not path.is_file():
+            continue
+        name = _name(path)
+        assert path.suffix in KEPT_SUFFIXES, f"{name}: a probe keeps no {path.suffix} files"
+        assert path.name not in PER_CELL, f"{name}: a per-cell file (cells.csv, curves.csv hold the numbers)"
+
+
+def _committed_size(folder: Path) -> int:
+    total = 0
+    for path in folder.rglob("*"):
+        rel = path.relative_to(RESULTS).parts
+        if rel[0] == "benchmark" and (
+            any(part in IGNORED_DIRS for part in rel[:-1])
+            or any(part.startswith("checkpoint") for part in rel)
+        ):
+            continue
+        if path.is_file():
+            total += path.stat().st_size
+    return total
+
+
+def test_results_stay_small():
+    size = _committed_size(RESULTS)
+    assert size < MAX_BYTES, f"results/ holds {size / 2**20:.1f} MB (data/ aside), over {MAX_BYTES} bytes"
