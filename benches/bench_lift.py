@@ -28,13 +28,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from bench_loop import PhirlClock
 from phirl_gym.data.annotate import annotate
 from phirl_gym.data.collect import collect
 from phirl_gym.overlap import TrainWhileStepping
+from phirl_gym.sac import DemoSAC
 from phirl_gym.settings import RunConfig
 from phirl_gym.train import make_env, resolve, train
 
@@ -81,16 +81,9 @@ def sac_run(config: RunConfig, warmup: int) -> float:
     torch.set_num_threads(config.torch_threads)
     venv = TrainWhileStepping(make_env(config)) if config.overlap_updates else make_env(config)
     train_freq, gradient_steps = config.sac_schedule()
-    model = SAC(
-        "MlpPolicy",
-        venv,
-        seed=config.seed,
-        train_freq=train_freq,
-        gradient_steps=0 if config.overlap_updates else gradient_steps,
-        **config.algo_kwargs,
-    )
-    if isinstance(venv, TrainWhileStepping):
-        venv.attach(model, train_freq, gradient_steps)
+    # SB3's SAC with nothing added but the same overlapped updates (DemoSAC without a BC term or hold)
+    schedule = {"train_freq": train_freq, "gradient_steps": gradient_steps}
+    model = DemoSAC("MlpPolicy", venv, seed=config.seed, **schedule, **config.algo_kwargs)
     times = StepTimes()
     model.learn(config.timesteps, callback=times)
     venv.close()

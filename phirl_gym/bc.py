@@ -6,24 +6,20 @@
   (``RunConfig.bc_steps``) that explores around the demos' actions rather than with SB3's initial std of
   about 1, under which a cloned mean acts almost at random.
 - :class:`BCTerm`: adds ``weight · MSE`` on a fresh demo batch to every SAC actor update
-  (``RunConfig.bc_weight``), as TD3+BC does, by accumulating its gradient just before the actor's
-  optimiser steps. SB3's own loss and schedule are untouched. With ``q_filter`` (``RunConfig.bc_q_filter``)
-  only the demo actions the critic values above the actor's own count (Nair et al., 2018), so the
-  learned reward decides where the demos are followed.
+  (``RunConfig.bc_weight``), as TD3+BC does: :class:`~phirl_gym.sac.DemoSAC` accumulates its gradient
+  just before the actor's optimiser steps. SB3's own loss and schedule are untouched. With ``q_filter``
+  (``RunConfig.bc_q_filter``) only the demo actions the critic values above the actor's own count (Nair
+  et al., 2018), so the learned reward decides where the demos are followed.
 - :func:`rank_demos`: every demo scored by the progress per step PHIRL's warmed-up potential sees it
   make (the warm-up fits ``h`` to the annotated demos' progress): with ``RunConfig.bc_keep`` < 1 the
   clone and the BC term use only the best-ranked share, the operators who get the task done quickly.
 - :func:`successful_demos`: the label-free choices of demos (``RunConfig.bc_demos`` ``successful`` and
   ``shortest``): the demos a success detector keeps, in the dataset's order or shortest first.
-- :func:`hold_actor`: the actor's optimiser skips its steps for the first gradient steps of training
-  (``RunConfig.critic_warmup_steps``), so that the critic learns the clone's values before the actor
-  follows the critic.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -93,8 +89,9 @@ def clone(
 class BCTerm:
     """``weight · MSE`` of the actor's deterministic action on demos, added to each SAC actor update.
 
-    Installed on ``model.actor.optimizer``: its ``step`` first backpropagates the BC loss of a fresh demo
-    batch (SAC's actor loss has just been backpropagated into the same gradients), then steps. With
+    :meth:`add_gradient` backpropagates the BC loss of a fresh demo batch; :class:`~phirl_gym.sac.DemoSAC`
+    calls it just before its actor's optimiser steps, when SAC's actor loss has just been backpropagated
+    into the same gradients. With
     ``q_filter`` a demo's error counts only where ``Q(s, a_demo) > Q(s, π(s))``; the loss stays a mean over
     the whole batch, so ``weight`` means the same with and without the filter.
     """
@@ -106,9 +103,6 @@ class BCTerm:
         self.batches = _DemoBatches(model, expert, model.batch_size, seed)
         self.last_loss = float("nan")
         self.last_kept = 1.0  # share of the demo batch the Q filter kept
-        optimizer = model.actor.optimizer
-        self._step: Callable[..., Any] = optimizer.step
-        optimizer.step = self.step  # type: ignore[method-assign]
 
     def state(self) -> dict[str, Any]:
         """Picklable state for checkpoints (the demo sampler's RNG)."""
@@ -118,8 +112,8 @@ class BCTerm:
         """Restore :meth:`state`."""
         self.batches.rng.bit_generator.state = state["rng"]
 
-    def step(self, *args: Any, **kwargs: Any) -> Any:
-        """Add the BC gradient, then run the optimiser's own step."""
+    def add_gradient(self) -> None:
+        """Backpropagate ``weight ·`` the BC loss of a fresh demo batch into the actor's gradients."""
         obs, actions = self.batches.draw()
         action, errors, _ = _fit(self.model, obs, actions)
         if self.q_filter:
@@ -130,7 +124,6 @@ class BCTerm:
         loss = errors.mean()
         (self.weight * loss).backward()
         self.last_loss = loss.item()
-        return self._step(*args, **kwargs)
 
 
 def rank_demos(demos: Demonstrations, trainer: Trainer) -> list[tuple[str, float]]:
@@ -164,19 +157,4 @@ def successful_demos(dataset: Any, shortest_first: bool = False) -> list[tuple[s
     return sorted(kept, key=lambda item: item[1]) if shortest_first else kept
 
 
-def hold_actor(model: SAC, updates: int) -> None:
-    """Make the actor's optimiser skip its steps while SAC has made fewer than ``updates`` gradient steps.
-
-    SB3 counts ``model._n_updates`` once per ``train`` call, so the hold ends at that granularity; the
-    count is in the model's checkpoint, so a resumed run holds exactly as long.
-    """
-    optimizer = model.actor.optimizer
-    step: Callable[..., Any] = optimizer.step
-
-    def held_step(*args: Any, **kwargs: Any) -> Any:
-        return None if model._n_updates < updates else step(*args, **kwargs)
-
-    optimizer.step = held_step  # type: ignore[method-assign]
-
-
-__all__ = ["BCTerm", "clone", "hold_actor", "rank_demos", "successful_demos"]
+__all__ = ["BCTerm", "clone", "rank_demos", "successful_demos"]

@@ -20,13 +20,14 @@ class PHIRLReplayBuffer(ReplayBuffer):
     Under the env's own reward (``reward_kind`` ``"env"``, ``method = "dense"``) the stored rewards are
     returned, the demos' being the dataset's.
 
-    :class:`~phirl_gym.callbacks.SACPHIRLCallback` sets :attr:`reward_source` (the trainer) when training
-    starts; until then the stored rewards are returned. :meth:`add_expert` writes demonstration
-    transitions at the start of the buffer (as in DAC); the buffer then knows which rows are policy
-    samples (:meth:`recent_policy_transitions`).
+    ``demo_fraction`` (through SAC's ``replay_buffer_kwargs``) is the share of every batch drawn from the
+    demonstrations. :class:`~phirl_gym.callbacks.SACPHIRLCallback` sets :attr:`reward_source` (the
+    trainer) when training starts; until then the stored rewards are returned. :meth:`add_expert` writes
+    demonstration transitions at the start of the buffer (as in DAC); the buffer then knows which rows
+    are policy samples (:meth:`recent_policy_transitions`).
     """
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, demo_fraction: float = 0.0, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.reward_source: RewardSource | None = None
         self.reward_kind = "f"
@@ -34,7 +35,7 @@ class PHIRLReplayBuffer(ReplayBuffer):
         """Compute ``f`` as if no transition were terminal (``RunConfig.keep_terminal_potential``)."""
         self.expert_rows = 0
         """Rows at the start of the buffer that hold demonstrations (until it wraps)."""
-        self.demo_fraction = 0.0
+        self.demo_fraction = demo_fraction
         """Share of each sampled batch drawn from the demonstration rows (``RunConfig.demo_batch_fraction``,
         as RLPD's symmetric sampling); the rest from the policy's. 0: uniform over every row."""
 

@@ -56,6 +56,7 @@ from phirl_gym.periodic import (
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.run_files import ACTOR_FILE, BC_DEMOS_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
+from phirl_gym.sac import DemoSAC
 from phirl_gym.settings import ENV_REWARD_METHODS, RunConfig
 from phirl_gym.wrappers import ACTION_KEY, EndAtSuccess, PHIRLVecReward, reward_inputs
 
@@ -108,15 +109,15 @@ def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
     """A fresh SB3 model with the resolved config's algorithm settings."""
     if config.algo == "sac":
         train_freq, gradient_steps = config.sac_schedule()
-        if config.overlap_updates:
-            gradient_steps = 0  # TrainWhileStepping runs them
-        return SAC(
+        return DemoSAC(
             "MlpPolicy",
             env,
             seed=config.seed,
             replay_buffer_class=PHIRLReplayBuffer,
+            replay_buffer_kwargs={"demo_fraction": config.demo_batch_fraction},
             train_freq=train_freq,
             gradient_steps=gradient_steps,
+            actor_hold=config.critic_warmup_steps,
             **config.algo_kwargs,
         )
     return PPO("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
@@ -264,23 +265,13 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         if config.bc_steps > 0:
             bc.clone(model, cloned, config.bc_steps, seed=config.seed)  # type: ignore[arg-type]
     else:
-        model = checkpoint.load_model(SAC if config.algo == "sac" else PPO, env)
-    if config.algo == "sac":
-        model.replay_buffer.demo_fraction = config.demo_batch_fraction  # type: ignore[union-attr]
-        if config.bc_weight > 0:
-            stateful["bc"] = bc.BCTerm(
-                model,  # type: ignore[arg-type]
-                cloned,
-                config.bc_weight,
-                config.bc_q_filter,
-                seed=config.seed,
-            )
-        if config.critic_warmup_steps > 0:
-            bc.hold_actor(model, config.critic_warmup_steps)  # type: ignore[arg-type]
+        model = checkpoint.load_model(DemoSAC if config.algo == "sac" else PPO, env)
+    if isinstance(model, DemoSAC) and config.bc_weight > 0:
+        term = bc.BCTerm(model, cloned, config.bc_weight, config.bc_q_filter, seed=config.seed)
+        model.use_bc_term(term)
+        stateful["bc"] = term
     if checkpoint is not None:
         checkpoint.restore(model, env, stateful)
-    if overlap is not None:
-        overlap.attach(model, *config.sac_schedule())  # type: ignore[arg-type]
     return Run(config, trainer, env, model, phirl, evals, stateful)
 
 

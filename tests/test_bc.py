@@ -8,8 +8,9 @@ import torch
 from stable_baselines3 import SAC
 
 import phirl_gym  # noqa: F401
-from phirl_gym.bc import BCTerm, clone, hold_actor
+from phirl_gym.bc import BCTerm, clone
 from phirl_gym.expert import ExpertData
+from phirl_gym.sac import DemoSAC
 
 ENV = "phirl_gym/PointLift-v0"
 
@@ -38,9 +39,10 @@ def test_cloning_fits_the_actor_s_deterministic_action_to_the_demos():
 def test_the_bc_term_pulls_sac_s_actor_toward_the_demos():
     errors = []
     for weight in (0.0, 10.0):
-        model, expert = SAC("MlpPolicy", ENV, seed=0, learning_starts=0), demos()
+        model, expert = DemoSAC("MlpPolicy", ENV, seed=0, learning_starts=0), demos()
         model.learn(300)
         term = BCTerm(model, expert, weight, seed=0)
+        model.use_bc_term(term)
         model.train(gradient_steps=300, batch_size=64)
         errors.append(bc_error(model, expert))
         assert np.isfinite(term.last_loss)
@@ -50,11 +52,12 @@ def test_the_bc_term_pulls_sac_s_actor_toward_the_demos():
 def test_the_q_filter_follows_only_the_demo_actions_the_critic_values_above_the_actor_s():
     errors, kept = {}, {}
     for preferred in ("small", "large"):  # a critic that values actions near 0, or far from it
-        model, expert = SAC("MlpPolicy", ENV, seed=0), demos()
+        model, expert = DemoSAC("MlpPolicy", ENV, seed=0), demos()
         sign = -1.0 if preferred == "small" else 1.0
         model.critic.forward = lambda obs, actions, s=sign: (s * (actions**2).sum(1, keepdim=True),) * 2
         before = bc_error(model, expert)
         term = BCTerm(model, expert, 1.0, q_filter=True, seed=0)
+        model.use_bc_term(term)
         for step in range(200):
             model.actor.optimizer.zero_grad()
             model.actor.optimizer.step()
@@ -67,12 +70,22 @@ def test_the_q_filter_follows_only_the_demo_actions_the_critic_values_above_the_
     assert kept["large"] > 0.8 and errors["large"] < 0.5
 
 
+def test_demo_sac_with_nothing_added_trains_exactly_as_sb3_s_sac():
+    models = []
+    for cls in (SAC, DemoSAC):  # each built and trained in turn: both seed torch's global RNG when built
+        models.append(cls("MlpPolicy", ENV, seed=0, learning_starts=50))
+        models[-1].learn(200)
+    for a, b in zip(*(m.policy.parameters() for m in models), strict=True):
+        assert torch.equal(a, b)
+
+
 def test_a_held_actor_stays_the_clone_while_the_critic_learns():
-    model = SAC("MlpPolicy", ENV, seed=0, learning_starts=0)
+    model = DemoSAC("MlpPolicy", ENV, seed=0, learning_starts=0)
     model.learn(300)
     actor = [p.detach().clone() for p in model.actor.parameters()]
     critic = [p.detach().clone() for p in model.critic.parameters()]
-    hold_actor(model, model._n_updates + 100)  # learn() has already made updates
+    state = model.actor.optimizer.state_dict()["state"]
+    model.actor_hold = model._n_updates + 100  # learn() has already made updates
 
     def moved(before, module):
         return any(not torch.equal(a, b) for a, b in zip(before, module.parameters(), strict=True))
@@ -80,6 +93,9 @@ def test_a_held_actor_stays_the_clone_while_the_critic_learns():
     model.train(gradient_steps=60, batch_size=64)
     model.train(gradient_steps=60, batch_size=64)  # starts 60 updates in, under the hold's 100
     assert not moved(actor, model.actor) and moved(critic, model.critic)
+    held = model.actor.optimizer.state_dict()["state"]  # Adam's moments and step count did not move
+    assert all(torch.equal(held[k]["exp_avg"], state[k]["exp_avg"]) for k in state)
+    assert all(torch.equal(held[k]["step"], state[k]["step"]) for k in state)
     model.train(gradient_steps=5, batch_size=64)
     assert moved(actor, model.actor)
 

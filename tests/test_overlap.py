@@ -3,38 +3,39 @@
 import json
 
 import pytest
-from stable_baselines3 import SAC
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import phirl_gym  # noqa: F401
 from phirl_gym.checkpoints import has_checkpoint
 from phirl_gym.overlap import TrainWhileStepping
+from phirl_gym.sac import DemoSAC
 from phirl_gym.settings import RunConfig
 from phirl_gym.train import train
 
 ENV = "phirl_gym/PointLift-v0"
 
 
+class _RecordingSAC(DemoSAC):
+    """DemoSAC that records, at each of its gradient-step runs, whether the envs were stepping."""
+
+    def _train_now(self, gradient_steps: int, batch_size: int) -> None:
+        self.waiting.append(self.env.venv.waiting)
+        self.seen.append(self.replay_buffer.pos * self.n_envs == self.num_timesteps)
+        super()._train_now(gradient_steps, batch_size)
+
+
 def test_the_gradient_steps_run_while_the_envs_step_and_as_many_as_sb3_would_run():
     venv = TrainWhileStepping(make_vec_env(f"phirl_gym:{ENV}", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv))
-    model = SAC("MlpPolicy", venv, learning_starts=100, train_freq=1, gradient_steps=0, seed=0)
-    with pytest.raises(ValueError, match="gradient_steps=0"):
-        venv.attach(SAC("MlpPolicy", venv, gradient_steps=1), 1, 1)
-    venv.attach(model, train_freq=2, gradient_steps=3)
-    waiting = []
-    inner_train = model.train
-
-    def train_and_record(**kwargs):
-        waiting.append(venv.venv.waiting)  # the envs have the actions and are stepping
-        inner_train(**kwargs)
-
-    model.train = train_and_record
+    model = _RecordingSAC("MlpPolicy", venv, learning_starts=100, train_freq=2, gradient_steps=3, seed=0)
+    model.waiting, model.seen = [], []
     model.learn(400)
     venv.close()
-    assert waiting and all(waiting)
-    # SB3 would train after each second joint step past 100 env steps: (400 - 100) / 2 / 2 = 75 updates
-    assert abs(len(waiting) - 75) <= 1 and model._n_updates == 3 * len(waiting)
+    assert model.waiting and all(model.waiting)  # the envs had the actions and were stepping
+    # SB3 trains after each second joint step past 100 env steps, (400 - 100) / 2 / 2 = 75 times; each
+    # runs during the next step, so the last one, asked for after the final step, does not
+    assert len(model.waiting) == 74 and model._n_updates == 3 * len(model.waiting)
+    assert all(model.seen)  # every transition stored so far, none of the step being simulated
 
 
 def test_a_run_with_subprocess_envs_demo_batches_and_a_bc_term_resumes(tiny_data, tmp_path):
