@@ -420,11 +420,8 @@ def _add_experiment_parsers(sub: Any) -> None:
     alignment.set_defaults(handler=_alignment)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every ``phirl`` subcommand."""
-    parser = _Parser(prog="phirl", description="PHIRL: progress-shaped adversarial IRL.")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_run_parsers(sub: Any) -> None:
+    """``phirl train``, ``phirl evaluate``, ``phirl rollouts`` and ``phirl compare``."""
     train = sub.add_parser("train", help="learn a PHIRL (or AIRL) reward and a policy")
     train.add_argument("--out", required=True, metavar="runs/NAME", help="run directory")
     train.add_argument(
@@ -467,6 +464,9 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("run_b", metavar="RUN_B")
     compare.set_defaults(handler=_compare)
 
+
+def _add_data_parsers(sub: Any) -> None:
+    """``phirl collect`` and ``phirl annotate``."""
     from phirl_gym.data.collect import PRESETS
 
     collect = sub.add_parser("collect", help="record demonstrations with scripted operators (robomimic HDF5)")
@@ -498,6 +498,13 @@ def build_parser() -> argparse.ArgumentParser:
     annotate.add_argument("--no-progress", action="store_true", help="no progress bar")
     annotate.set_defaults(handler=_annotate)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every ``phirl`` subcommand."""
+    parser = _Parser(prog="phirl", description="PHIRL: progress-shaped adversarial IRL.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_run_parsers(sub)
+    _add_data_parsers(sub)
     _add_experiment_parsers(sub)
     _add_label_parser(sub)
 

@@ -12,6 +12,7 @@ import json
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -56,46 +57,83 @@ def evaluate_policy(
     """
     batched = not isinstance(env, gym.Env)
     envs = list(env) if batched else [env]
-    rewards = np.zeros(episodes)
-    successes = np.zeros(episodes, dtype=bool)
-    at_end = np.zeros(episodes, dtype=bool)
-    lengths = np.zeros(episodes, dtype=int)
+    tally = _EpisodeTally.zeros(episodes)
     observations = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
     for first in range(0, episodes, len(envs)):
         wave = range(first, min(first + len(envs), episodes))
         active = list(range(len(wave)))
         while active:
-            if batched:
-                actions, _ = policy.predict(np.stack([observations[i] for i in active]), deterministic=True)
-            else:
-                actions = [policy.predict(observations[0], deterministic=True)[0]]
+            actions = _predict(policy, observations, active, batched)
             still_active = []
             for i, action in zip(active, actions, strict=True):
-                episode = wave[i]
-                observations[i], reward, terminated, truncated, info = envs[i].step(action)
-                rewards[episode] += float(info.get("env_reward", reward))
-                at_end[episode] = bool(info.get("is_success", False))
-                successes[episode] |= at_end[episode]
-                lengths[episode] += 1
-                if terminated or truncated or (horizon is not None and lengths[episode] >= horizon):
-                    observations[i] = envs[i].reset()[0]
-                else:
+                observations[i], finished = _step_episode(envs[i], action, wave[i], tally, horizon)
+                if not finished:
                     still_active.append(i)
             active = still_active
-    return {
-        "episodes": episodes,
-        "seed": seed,
-        "success_count": int(successes.sum()),
-        "success_rate": float(successes.mean()),
-        "success_at_end_count": int(at_end.sum()),
-        "success_at_end_rate": float(at_end.mean()),
-        "env_reward_mean": float(rewards.mean()),
-        "env_reward_std": float(np.std(rewards, ddof=1)) if episodes > 1 else 0.0,
-        "episode_env_rewards": rewards.tolist(),
-        "episode_successes": successes.tolist(),
-        "episode_successes_at_end": at_end.tolist(),
-        "episode_lengths": lengths.tolist(),
-    }
+    return tally.summary(episodes, seed)
+
+
+@dataclass
+class _EpisodeTally:
+    """Per-episode env rewards, successes (at any step and at the last step) and lengths."""
+
+    rewards: np.ndarray
+    successes: np.ndarray
+    at_end: np.ndarray
+    lengths: np.ndarray
+
+    @classmethod
+    def zeros(cls, episodes: int) -> _EpisodeTally:
+        """An empty tally of ``episodes`` episodes."""
+        return cls(
+            np.zeros(episodes),
+            np.zeros(episodes, dtype=bool),
+            np.zeros(episodes, dtype=bool),
+            np.zeros(episodes, dtype=int),
+        )
+
+    def summary(self, episodes: int, seed: int) -> dict[str, Any]:
+        """The result of :func:`evaluate_policy` over the ``episodes`` episodes of ``seed``."""
+        rewards, successes, at_end = self.rewards, self.successes, self.at_end
+        return {
+            "episodes": episodes,
+            "seed": seed,
+            "success_count": int(successes.sum()),
+            "success_rate": float(successes.mean()),
+            "success_at_end_count": int(at_end.sum()),
+            "success_at_end_rate": float(at_end.mean()),
+            "env_reward_mean": float(rewards.mean()),
+            "env_reward_std": float(np.std(rewards, ddof=1)) if episodes > 1 else 0.0,
+            "episode_env_rewards": rewards.tolist(),
+            "episode_successes": successes.tolist(),
+            "episode_successes_at_end": at_end.tolist(),
+            "episode_lengths": self.lengths.tolist(),
+        }
+
+
+def _predict(policy: Any, observations: list[Any], active: list[int], batched: bool) -> Any:
+    """The deterministic actions of the active envs: one batched ``predict``, or one for the single env."""
+    if batched:
+        actions, _ = policy.predict(np.stack([observations[i] for i in active]), deterministic=True)
+        return actions
+    return [policy.predict(observations[0], deterministic=True)[0]]
+
+
+def _step_episode(
+    env: gym.Env, action: Any, episode: int, tally: _EpisodeTally, horizon: int | None
+) -> tuple[Any, bool]:
+    """Apply ``action`` and tally it for ``episode``; the next observation and whether the episode ended.
+
+    An ended episode's env is reset, so the observation is then the first of its next episode.
+    """
+    observation, reward, terminated, truncated, info = env.step(action)
+    tally.rewards[episode] += float(info.get("env_reward", reward))
+    tally.at_end[episode] = bool(info.get("is_success", False))
+    tally.successes[episode] |= tally.at_end[episode]
+    tally.lengths[episode] += 1
+    if terminated or truncated or (horizon is not None and tally.lengths[episode] >= horizon):
+        return env.reset()[0], True
+    return observation, False
 
 
 def evaluate_run(

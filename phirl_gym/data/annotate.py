@@ -34,13 +34,20 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from phirl_gym.data.collect import FINAL_STATE, check_output_path
 from phirl_gym.errors import ConfigError, DatasetError
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
+
+    from phirl_gym.data.annotations import DemoAnnotation
+    from phirl_gym.data.annotators import SimulatedAnnotator
 
 #: Skill masks that make the demo pick balanced.
 SKILL_GROUPS: tuple[str, ...] = ("worse", "okay", "better")
@@ -317,20 +324,11 @@ def annotate(
         DatasetError: The dataset is unreadable, lacks states, or its states do not reproduce its
             observations in the rebuilt env.
     """
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from phirl_gym.data.annotations import AnnotationSet, DemoAnnotation, save_annotations
-    from phirl_gym.data.annotators import annotate_demo, default_annotators
+    from phirl_gym.data.annotations import AnnotationSet, save_annotations
+    from phirl_gym.data.annotators import default_annotators
     from phirl_gym.data.robomimic import read_robomimic
 
-    fraction = float(fraction)
-    if not (0.0 < fraction <= 1.0):
-        raise ConfigError(f"fraction: {fraction} is outside (0, 1]")
-    if int(segments) < 1:
-        raise ConfigError(f"segments: must be >= 1, got {segments}")
-    if int(annotators) < 1:
-        raise ConfigError(f"annotators: must be >= 1, got {annotators}")
+    fraction = _check_annotate_options(fraction, segments, annotators)
     target = Path(out)
     check_output_path(target)
     dataset = read_robomimic(dataset_path)
@@ -339,33 +337,69 @@ def annotate(
     final_states = read_final_states(dataset_path, picked)
     env = make_env_from_args(dataset.env_args, where)
     labelers = default_annotators(int(annotators), seed=seed)
-    console = Console(stderr=True)
     demos: dict[str, DemoAnnotation] = {}
     try:
-        obs_keys = replay_keys(env, dataset, where, seed)
-        columns = (
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-        )
-        with Progress(*columns, console=console, disable=not (progress and console.is_terminal)) as bar:
+        labeller = _Labeller(env, replay_keys(env, dataset, where, seed), labelers, int(segments), where)
+        with _progress_bar(progress) as bar:
             task = bar.add_task(f"annotate {where}", total=len(picked))
             for name in picked:
-                record = dataset.demo(name)
-                final_state = final_states.get(name)
-                last = record.num_samples if final_state is not None else record.num_samples - 1
-                if last < 1:
-                    raise DatasetError(
-                        f"{where}: data/{name}: one step and no {FINAL_STATE}: nothing to cut into segments"
-                    )
-                boundaries = equal_boundaries(last, int(segments))
-                oracle = oracle_progress(env, record, boundaries, final_state, obs_keys, where)
-                labels = annotate_demo(np.clip(oracle, 0.0, 100.0), labelers)
-                demos[name] = DemoAnnotation.from_boundaries(name, boundaries, labels=labels)
+                demos[name] = labeller.label(name, dataset.demo(name), final_states.get(name))
                 bar.update(task, advance=1)
     finally:
         env.close()
     annotations = AnnotationSet(dataset=where, demos=demos, source="simulated")
     save_annotations(target, annotations)
     return annotations
+
+
+def _check_annotate_options(fraction: float, segments: int, annotators: int) -> float:
+    """Check :func:`annotate`'s numeric options; the fraction as a float."""
+    fraction = float(fraction)
+    if not (0.0 < fraction <= 1.0):
+        raise ConfigError(f"fraction: {fraction} is outside (0, 1]")
+    if int(segments) < 1:
+        raise ConfigError(f"segments: must be >= 1, got {segments}")
+    if int(annotators) < 1:
+        raise ConfigError(f"annotators: must be >= 1, got {annotators}")
+    return fraction
+
+
+def _progress_bar(enabled: bool) -> Progress:
+    """The progress bar of an annotation on stderr (shown only when ``enabled`` and stderr is a terminal)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
+    console = Console(stderr=True)
+    return Progress(*columns, console=console, disable=not (enabled and console.is_terminal))
+
+
+@dataclass
+class _Labeller:
+    """What labelling a demo needs: the env to replay it in, the keys to check, the simulated annotators."""
+
+    env: Any
+    obs_keys: list[str]
+    annotators: list[SimulatedAnnotator]
+    segments: int
+    where: str
+
+    def label(self, name: str, record: Any, final_state: np.ndarray | None) -> DemoAnnotation:
+        """Cut demo ``name`` into equal segments and label each boundary from the oracle progress."""
+        from phirl_gym.data.annotations import DemoAnnotation
+        from phirl_gym.data.annotators import annotate_demo
+
+        last = record.num_samples if final_state is not None else record.num_samples - 1
+        if last < 1:
+            raise DatasetError(
+                f"{self.where}: data/{name}: one step and no {FINAL_STATE}: nothing to cut into segments"
+            )
+        boundaries = equal_boundaries(last, self.segments)
+        oracle = oracle_progress(self.env, record, boundaries, final_state, self.obs_keys, self.where)
+        labels = annotate_demo(np.clip(oracle, 0.0, 100.0), self.annotators)
+        return DemoAnnotation.from_boundaries(name, boundaries, labels=labels)

@@ -216,6 +216,11 @@ class DemoAnnotation:
                 or NaN, labels of the wrong length, or segment progresses that are not the label means.
         """
         where = where or self.demo
+        self._validate_segments(where)
+        self._validate_labels(where)
+
+    def _validate_segments(self, where: str) -> None:
+        """Check that the segments exist, are contiguous, increase and have progress in [0, 100]."""
         if not self.segments:
             raise AnnotationError(f"{where}.segments: no segments")
         for k, seg in enumerate(self.segments):
@@ -246,6 +251,9 @@ class DemoAnnotation:
                         f"{at}.start_progress: {seg.start_progress} differs from end_progress "
                         f"{prev.end_progress} of segment {k - 1} at the shared state {seg.start_step}"
                     )
+
+    def _validate_labels(self, where: str) -> None:
+        """Check that the labels match the annotator ids and boundaries and average to the progress."""
         if list(self.annotator_ids) != list(self.labels):
             raise AnnotationError(
                 f"{where}.labels: annotator ids {list(self.labels)} differ from {list(self.annotator_ids)}"

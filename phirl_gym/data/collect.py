@@ -492,16 +492,7 @@ def collect(
     jobs = plan_jobs(env, preset, n_demos, seed)
     workers = min(int(workers), len(jobs))
     start = time.perf_counter()
-    records: dict[int, RecordedDemo] = {}
-    env_args: dict[str, Any] = {}
-    successes = 0
-    with progress_bar(progress) as bar:
-        task = bar.add_task(f"collect {env} {preset}", total=len(jobs), successes=0)
-        for index, rec, recorded_in in _results(env, jobs, workers):
-            records[index], env_args = rec, recorded_in
-            successes += bool(rec.demo.attrs["success"])
-            bar.update(task, advance=1, successes=successes)
-    ordered = [records[j.index] for j in jobs]
+    ordered, env_args = _record_jobs(env, preset, jobs, workers, progress)
     demos = [r.demo for r in ordered]
     names = [d.name for d in demos]
     masks = split_masks(names, [j.skill for j in jobs], preset, seed)
@@ -517,9 +508,30 @@ def collect(
         discarded=int(sum(d.attrs["attempt"] for d in demos)),
         masks={k: len(v) for k, v in masks.items()},
     )
+    _count_outcomes(summary, demos)
+    return summary
+
+
+def _record_jobs(
+    env: EnvKind, preset: Preset, jobs: list[DemoJob], workers: int, progress: bool
+) -> tuple[list[RecordedDemo], dict[str, Any]]:
+    """Run every job under a progress bar; the recorded demos in job order and the env_args recorded in."""
+    records: dict[int, RecordedDemo] = {}
+    env_args: dict[str, Any] = {}
+    successes = 0
+    with progress_bar(progress) as bar:
+        task = bar.add_task(f"collect {env} {preset}", total=len(jobs), successes=0)
+        for index, rec, recorded_in in _results(env, jobs, workers):
+            records[index], env_args = rec, recorded_in
+            successes += bool(rec.demo.attrs["success"])
+            bar.update(task, advance=1, successes=successes)
+    return [records[j.index] for j in jobs], env_args
+
+
+def _count_outcomes(summary: CollectSummary, demos: Sequence[DemoRecord]) -> None:
+    """Add each demo's success to ``summary.by_operator`` and its failure kind to ``summary.failures``."""
     for d in demos:
         wins, count = summary.by_operator.get(d.attrs["operator"], (0, 0))
         summary.by_operator[d.attrs["operator"]] = (wins + int(d.attrs["success"]), count + 1)
         if d.attrs["failure"]:
             summary.failures[d.attrs["failure"]] = summary.failures.get(d.attrs["failure"], 0) + 1
-    return summary

@@ -401,96 +401,143 @@ class ScriptedOperator:
         Returns:
             A float32 action of the env kind's length, within [-1, 1].
         """
-        geo, prof, rng = self.geometry, self.profile, self._rng
+        geo = self.geometry
         self.steps += 1
         self._phase_steps += 1
         eef = np.asarray(task_state.eef_pos, dtype=np.float64)
         obj = np.asarray(task_state.object_pos, dtype=np.float64)
         self._success_streak = self._success_streak + 1 if task_state.success else 0
-        motion = np.zeros(3)
-        hover_point = obj + self._aim + np.array([0.0, 0.0, geo.hover])
-        grasp_point = obj + self._aim + np.array([0.0, 0.0, geo.grasp_z])
-        lift_point = self._lift_from + np.array([0.0, 0.0, geo.lift_height])
-        phase = self._phase
-
-        if phase in ("lift", "hold") and self._success_streak >= geo.done_after:
-            self.done = True
-            self._set_phase("idle")
-        elif phase == "recover":
-            # Let the gripper open, then rise straight up to hover height and approach again.
-            self._grip = -1.0
-            if self._phase_steps > geo.open_steps:
-                target = eef.copy()
-                target[2] = max(eef[2], obj[2] + geo.hover)
-                motion = self._move(target, eef)
-                if eef[2] >= obj[2] + geo.hover - geo.reach_tol:
-                    self._set_phase("approach")
-        elif phase == "approach":
-            self._grip = -1.0
-            target = hover_point if self._corrected else hover_point + self._overshoot
-            motion = self._move(target, eef)
-            if np.linalg.norm(target - eef) < geo.reach_tol:
-                if self._corrected:
-                    self._set_phase("descend")
-                else:
-                    self._corrected = True
-        elif phase == "descend":
-            self._grip = -1.0
-            motion = self._move(grasp_point, eef)
-            if np.linalg.norm(grasp_point - eef) < geo.grasp_tol or self._phase_steps > geo.descend_steps:
-                self._set_phase("close")
-        elif phase == "close":
-            self._grip = 1.0
-            closed = float(task_state.gripper_closed_fraction)
-            self._settled = self._settled + 1 if abs(closed - self._last_closed) < 0.01 else 0
-            self._last_closed = closed
-            self._grasped_seen = self._grasped_seen + 1 if task_state.grasped else 0
-            settled = self._settled >= 2 or closed > 0.98
-            if (settled and self._phase_steps >= self._close_wait) or self._phase_steps > geo.close_max:
-                if task_state.grasped and self._grasped_seen >= 2:
-                    self._lift_from = eef.copy()
-                    self._set_phase("lift")
-                else:
-                    self._fail_attempt("missed_grasp")
-        elif phase == "lift":
-            self._grip = 1.0
-            motion = self._move(lift_point, eef)
-            risen = (eef[2] - self._lift_from[2]) / geo.lift_height
-            slipped = self._slip_step is not None and self._phase_steps >= self._slip_step
-            lost = not task_state.grasped and not task_state.success and self._phase_steps > 3
-            if slipped or lost:
-                self._fail_attempt("dropped")
-            elif risen > 0.9 or self._phase_steps > geo.lift_steps:
-                self._set_phase("hold")
-        elif phase == "hold":
-            self._grip = 1.0
-            motion = self._move(lift_point, eef)
-            if (not task_state.grasped and not task_state.success) or self._phase_steps > geo.hold_patience:
-                self._fail_attempt("dropped")
-        elif self.failure is not None:  # idle after giving up: let the release play out, then stop
-            self._grip = -1.0
-            self._idle_steps += 1
-            if self._idle_steps > geo.open_steps:
-                self.gave_up = True
-
+        motion = self._stage_motion(task_state, eef, obj)
         if self._phase in ("approach", "descend", "recover", "lift"):
             motion = self._noisy(motion)
+        motion = self._hesitate(motion)
+        action = np.zeros(geo.action_dim, dtype=np.float32)
+        action[:3] = np.clip(motion, -1.0, 1.0)
+        action[geo.grip_index] = self._grip
+        return action
+
+    def _stage_motion(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """Advance the current stage by one step and return its motion command (before noise)."""
+        if self._phase in ("lift", "hold") and self._success_streak >= self.geometry.done_after:
+            self.done = True
+            self._set_phase("idle")
+            return np.zeros(3)
+        stage = {
+            "recover": self._recover,
+            "approach": self._approach,
+            "descend": self._descend,
+            "close": self._close,
+            "lift": self._lift,
+            "hold": self._hold,
+            "idle": self._idle,
+        }[self._phase]
+        return stage(task_state, eef, obj)
+
+    def _recover(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """Let the gripper open, then rise straight up to hover height and approach again."""
+        geo = self.geometry
+        self._grip = -1.0
+        if self._phase_steps <= geo.open_steps:
+            return np.zeros(3)
+        target = eef.copy()
+        target[2] = max(eef[2], obj[2] + geo.hover)
+        motion = self._move(target, eef)
+        if eef[2] >= obj[2] + geo.hover - geo.reach_tol:
+            self._set_phase("approach")
+        return motion
+
+    def _approach(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """Move to the hover point, first to the overshot aim, then to the true one."""
+        geo = self.geometry
+        self._grip = -1.0
+        hover_point = obj + self._aim + np.array([0.0, 0.0, geo.hover])
+        target = hover_point if self._corrected else hover_point + self._overshoot
+        motion = self._move(target, eef)
+        if np.linalg.norm(target - eef) < geo.reach_tol:
+            if self._corrected:
+                self._set_phase("descend")
+            else:
+                self._corrected = True
+        return motion
+
+    def _descend(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """Move down to the (possibly mis-aimed) grasp point."""
+        geo = self.geometry
+        self._grip = -1.0
+        grasp_point = obj + self._aim + np.array([0.0, 0.0, geo.grasp_z])
+        motion = self._move(grasp_point, eef)
+        if np.linalg.norm(grasp_point - eef) < geo.grasp_tol or self._phase_steps > geo.descend_steps:
+            self._set_phase("close")
+        return motion
+
+    def _close(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """Close the gripper until the fingers settle, then lift or count a missed grasp."""
+        geo = self.geometry
+        self._grip = 1.0
+        closed = float(task_state.gripper_closed_fraction)
+        self._settled = self._settled + 1 if abs(closed - self._last_closed) < 0.01 else 0
+        self._last_closed = closed
+        self._grasped_seen = self._grasped_seen + 1 if task_state.grasped else 0
+        settled = self._settled >= 2 or closed > 0.98
+        if (settled and self._phase_steps >= self._close_wait) or self._phase_steps > geo.close_max:
+            if task_state.grasped and self._grasped_seen >= 2:
+                self._lift_from = eef.copy()
+                self._set_phase("lift")
+            else:
+                self._fail_attempt("missed_grasp")
+        return np.zeros(3)
+
+    def _lift_point(self) -> np.ndarray:
+        """The point ``lift_height`` above where the grasp was made."""
+        return self._lift_from + np.array([0.0, 0.0, self.geometry.lift_height])
+
+    def _lift(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """Rise toward the lift point, unless the (planned or physical) slip drops the object."""
+        geo = self.geometry
+        self._grip = 1.0
+        motion = self._move(self._lift_point(), eef)
+        risen = (eef[2] - self._lift_from[2]) / geo.lift_height
+        slipped = self._slip_step is not None and self._phase_steps >= self._slip_step
+        lost = not task_state.grasped and not task_state.success and self._phase_steps > 3
+        if slipped or lost:
+            self._fail_attempt("dropped")
+        elif risen > 0.9 or self._phase_steps > geo.lift_steps:
+            self._set_phase("hold")
+        return motion
+
+    def _hold(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """Hold at the lift point; losing the object or running out of patience counts as a drop."""
+        self._grip = 1.0
+        motion = self._move(self._lift_point(), eef)
+        lost = not task_state.grasped and not task_state.success
+        if lost or self._phase_steps > self.geometry.hold_patience:
+            self._fail_attempt("dropped")
+        return motion
+
+    def _idle(self, task_state: TaskState, eef: np.ndarray, obj: np.ndarray) -> np.ndarray:
+        """After giving up, let the release play out, then stop; after success, do nothing."""
+        if self.failure is not None:
+            self._grip = -1.0
+            self._idle_steps += 1
+            if self._idle_steps > self.geometry.open_steps:
+                self.gave_up = True
+        return np.zeros(3)
+
+    def _hesitate(self, motion: np.ndarray) -> np.ndarray:
+        """Hold still while a hesitation pause lasts, or start one at random while moving."""
+        geo, prof, rng = self.geometry, self.profile, self._rng
         if self._pause_left > 0:
             self._pause_left -= 1
-            motion = np.zeros(3)
-        elif (
+            return np.zeros(3)
+        if (
             self._phase in ("approach", "descend", "recover")
             and rng.random() < prof.hesitation_prob * self.hesitation_factor
         ):
             lo, hi = (max(1, round(n * geo.pause_scale)) for n in prof.hesitation_steps)
             self._pause_left = int(rng.integers(lo, hi + 1)) - 1
             self.pauses += 1
-            motion = np.zeros(3)
-
-        action = np.zeros(geo.action_dim, dtype=np.float32)
-        action[:3] = np.clip(motion, -1.0, 1.0)
-        action[geo.grip_index] = self._grip
-        return action
+            return np.zeros(3)
+        return motion
 
     def _noisy(self, motion: np.ndarray) -> np.ndarray:
         prof, rng, scale = self.profile, self._rng, self.geometry.noise_scale

@@ -370,6 +370,26 @@ def write_robomimic(
     """
     target = Path(path)
     where = os.fspath(path)
+    env_json = _check_write_args(where, demos, env_args)
+    arrays = [_check_demo_for_write(d, where) for d in demos]
+    attrs = [
+        {k: _attr_value(v, f"{where}: data/{d.name}.attrs[{k!r}]") for k, v in d.attrs.items()} for d in demos
+    ]
+    mask_arrays = _mask_arrays(where, masks, {d.name for d in demos})
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(target) as tmp, h5py.File(tmp, "w") as f:
+        data = f.create_group("data")
+        data.attrs["total"] = _write_demos(data, demos, arrays, attrs, compression)
+        data.attrs["env_args"] = env_json
+        if mask_arrays:
+            mask = f.create_group("mask")
+            for key, arr in mask_arrays.items():
+                mask.create_dataset(key, data=arr)
+    return target
+
+
+def _check_write_args(where: str, demos: Sequence[DemoRecord], env_args: Mapping[str, Any]) -> str:
+    """Check that there are demos with unique names and JSON-serialisable env_args; the env_args JSON."""
     if not demos:
         raise DatasetError(f"{where}: data: no demos to write")
     names = [d.name for d in demos]
@@ -381,14 +401,15 @@ def write_robomimic(
             f"{where}: data.attrs[env_args]: expected a mapping, got {type(env_args).__name__}"
         )
     try:
-        env_json = json.dumps(dict(env_args), indent=4)
+        return json.dumps(dict(env_args), indent=4)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"{where}: data.attrs[env_args]: not JSON-serialisable ({exc})") from None
-    arrays = [_check_demo_for_write(d, where) for d in demos]
-    attrs = [
-        {k: _attr_value(v, f"{where}: data/{d.name}.attrs[{k!r}]") for k, v in d.attrs.items()} for d in demos
-    ]
-    known = set(names)
+
+
+def _mask_arrays(
+    where: str, masks: Mapping[str, Sequence[str]] | None, known: set[str]
+) -> dict[str, np.ndarray]:
+    """Each mask as the byte-string array to store, checking its name and that it names known demos."""
     mask_arrays: dict[str, np.ndarray] = {}
     for key, members in (masks or {}).items():
         if not key or "/" in key:
@@ -398,26 +419,28 @@ def write_robomimic(
         if unknown:
             raise DatasetError(f"{where}: mask/{key}: names demo {unknown[0]!r} which is not in the dataset")
         mask_arrays[key] = np.array(members, dtype="S")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(target) as tmp, h5py.File(tmp, "w") as f:
-        data = f.create_group("data")
-        total = 0
-        for demo, demo_arrays, demo_attrs in zip(demos, arrays, attrs, strict=True):
-            grp = data.create_group(demo.name)
-            for key, arr in demo_arrays.items():
-                grp.create_dataset(key, data=arr, compression=compression if arr.size else None)
-            grp.attrs["num_samples"] = demo.num_samples
-            grp.attrs["model_file"] = str(demo.model_file)
-            for key, value in demo_attrs.items():
-                grp.attrs[key] = value
-            total += demo.num_samples
-        data.attrs["total"] = total
-        data.attrs["env_args"] = env_json
-        if mask_arrays:
-            mask = f.create_group("mask")
-            for key, arr in mask_arrays.items():
-                mask.create_dataset(key, data=arr)
-    return target
+    return mask_arrays
+
+
+def _write_demos(
+    data: h5py.Group,
+    demos: Sequence[DemoRecord],
+    arrays: Sequence[dict[str, np.ndarray]],
+    attrs: Sequence[dict[str, Any]],
+    compression: str | None,
+) -> int:
+    """Write each demo's checked arrays and attributes under ``data``; the total number of samples."""
+    total = 0
+    for demo, demo_arrays, demo_attrs in zip(demos, arrays, attrs, strict=True):
+        grp = data.create_group(demo.name)
+        for key, arr in demo_arrays.items():
+            grp.create_dataset(key, data=arr, compression=compression if arr.size else None)
+        grp.attrs["num_samples"] = demo.num_samples
+        grp.attrs["model_file"] = str(demo.model_file)
+        for key, value in demo_attrs.items():
+            grp.attrs[key] = value
+        total += demo.num_samples
+    return total
 
 
 # --------------------------------------------------------------------------------------------- reading
@@ -517,31 +540,13 @@ class _Reader:
     def _read_open(
         self, f: h5py.File, obs_keys: Sequence[str] | None, filter_key: str | None
     ) -> RobomimicDataset:
+        """Read the dataset from the open file ``f``."""
         data = self.group(f, "data", "data")
         assert data is not None
         data_attrs = self.attrs(data, "data.attrs")
-        if "env_args" not in data_attrs:
-            raise self.fail("data.attrs[env_args]", "missing (robomimic stores the env metadata JSON here)")
-        try:
-            env_args = json.loads(data_attrs["env_args"])
-        except (TypeError, ValueError) as exc:
-            raise self.fail("data.attrs[env_args]", f"not valid JSON ({exc})") from None
-        if not isinstance(env_args, dict):
-            raise self.fail("data.attrs[env_args]", f"expected a JSON object, got {type(env_args).__name__}")
-
-        try:
-            all_names = list(data.keys())
-        except (OSError, RuntimeError) as exc:
-            raise self.fail("data", f"unreadable group ({exc})") from None
-        for name in all_names:
-            if _DEMO_NAME.match(name) is None:
-                raise self.fail(f"data/{name}", "unexpected entry, demo groups must be named demo_<integer>")
-        if not all_names:
-            raise self.fail("data", "no demos")
-        all_names.sort(key=demo_sort_key)
-        known = set(all_names)
-
-        masks = self._masks(f, known)
+        env_args = self._env_args(data_attrs)
+        all_names = self._demo_names(data)
+        masks = self._masks(f, set(all_names))
         if filter_key is not None:
             if filter_key not in masks:
                 avail = ", ".join(sorted(masks)) or "none"
@@ -553,20 +558,7 @@ class _Reader:
         keys: list[str] | None = None if obs_keys is None else [str(k) for k in obs_keys]
         if keys is not None and len(set(keys)) != len(keys):
             raise self.fail("obs", f"duplicate obs keys requested: {keys}")
-        demos: list[DemoRecord] = []
-        lengths: dict[str, int] = {}
-        for name in all_names:
-            grp = self.group(data, name, f"data/{name}")
-            assert grp is not None
-            if name in selected:
-                record = self._demo(grp, name, keys)
-                if keys is None:
-                    keys = sorted(record.obs)
-                demos.append(record)
-                lengths[name] = record.num_samples
-            else:
-                lengths[name] = self._length(grp, name)
-        total = sum(lengths.values())
+        demos, keys, total = self._load_demos(data, all_names, selected, keys)
         if "total" in data_attrs:
             stored = data_attrs["total"]
             if not isinstance(stored, (int, float)) or int(stored) != total:
@@ -582,6 +574,51 @@ class _Reader:
             filter_key=filter_key,
             total=total,
         )
+
+    def _env_args(self, data_attrs: dict[str, Any]) -> dict[str, Any]:
+        """The parsed ``data.attrs["env_args"]`` JSON object."""
+        if "env_args" not in data_attrs:
+            raise self.fail("data.attrs[env_args]", "missing (robomimic stores the env metadata JSON here)")
+        try:
+            env_args = json.loads(data_attrs["env_args"])
+        except (TypeError, ValueError) as exc:
+            raise self.fail("data.attrs[env_args]", f"not valid JSON ({exc})") from None
+        if not isinstance(env_args, dict):
+            raise self.fail("data.attrs[env_args]", f"expected a JSON object, got {type(env_args).__name__}")
+        return env_args
+
+    def _demo_names(self, data: h5py.Group) -> list[str]:
+        """Every demo name under ``data``, in robomimic's order; any other entry is an error."""
+        try:
+            all_names = list(data.keys())
+        except (OSError, RuntimeError) as exc:
+            raise self.fail("data", f"unreadable group ({exc})") from None
+        for name in all_names:
+            if _DEMO_NAME.match(name) is None:
+                raise self.fail(f"data/{name}", "unexpected entry, demo groups must be named demo_<integer>")
+        if not all_names:
+            raise self.fail("data", "no demos")
+        all_names.sort(key=demo_sort_key)
+        return all_names
+
+    def _load_demos(
+        self, data: h5py.Group, all_names: list[str], selected: list[str], keys: list[str] | None
+    ) -> tuple[list[DemoRecord], list[str] | None, int]:
+        """Load the selected demos and measure the others; the demos, their obs keys and the total length."""
+        demos: list[DemoRecord] = []
+        lengths: dict[str, int] = {}
+        for name in all_names:
+            grp = self.group(data, name, f"data/{name}")
+            assert grp is not None
+            if name in selected:
+                record = self._demo(grp, name, keys)
+                if keys is None:
+                    keys = sorted(record.obs)
+                demos.append(record)
+                lengths[name] = record.num_samples
+            else:
+                lengths[name] = self._length(grp, name)
+        return demos, keys, sum(lengths.values())
 
     def _masks(self, f: h5py.File, known: set[str]) -> dict[str, list[str]]:
         grp = self.group(f, "mask", "mask", required=False)
@@ -628,8 +665,31 @@ class _Reader:
         return int(value)
 
     def _demo(self, grp: h5py.Group, name: str, keys: list[str] | None) -> DemoRecord:
+        """Read and check the demo ``data/<name>`` (its ``keys`` observations; default every key)."""
         base = f"data/{name}"
         attrs = self.attrs(grp, f"{base}.attrs")
+        actions = self._actions(grp, name, attrs)
+        rewards, dones, states = self._step_data(grp, base, actions)
+        obs = self._obs_group(grp, base, keys, actions.shape[0])
+        next_obs, derived = self._next_obs_group(grp, base, obs, actions.shape[0])
+        model_file = attrs.pop("model_file", "")
+        attrs.pop("num_samples", None)
+        return DemoRecord(
+            name=name,
+            obs=obs,
+            next_obs=next_obs,
+            actions=actions,
+            rewards=rewards,
+            dones=dones,
+            states=states,
+            model_file=str(model_file),
+            attrs=attrs,
+            next_obs_derived=derived,
+        )
+
+    def _actions(self, grp: h5py.Group, name: str, attrs: dict[str, Any]) -> np.ndarray:
+        """The demo's ``(N, A)`` float actions, checked against ``num_samples``."""
+        base = f"data/{name}"
         actions = self.dataset(grp, "actions", f"{base}/actions")
         assert actions is not None
         if actions.ndim != 2:
@@ -644,7 +704,13 @@ class _Reader:
                 f"{base}.attrs[num_samples]", f"{attrs['num_samples']} differs from {n} rows of actions"
             )
         _check_finite_read(self, actions, f"{base}/actions")
+        return actions
 
+    def _step_data(
+        self, grp: h5py.Group, base: str, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The demo's rewards, dones and states (``(N, 0)`` when absent), checked against the actions."""
+        n = actions.shape[0]
         rewards = self.dataset(grp, "rewards", f"{base}/rewards")
         dones = self.dataset(grp, "dones", f"{base}/dones")
         states = self.dataset(grp, "states", f"{base}/states", required=False)
@@ -667,7 +733,10 @@ class _Reader:
                 )
             states = states.astype(np.float64, copy=False)
             _check_finite_read(self, states, f"{base}/states")
+        return rewards, dones, states
 
+    def _obs_group(self, grp: h5py.Group, base: str, keys: list[str] | None, n: int) -> dict[str, np.ndarray]:
+        """The requested keys of the demo's ``obs`` group (default every key, sorted)."""
         obs_grp = self.group(grp, "obs", f"{base}/obs")
         assert obs_grp is not None
         available = sorted(obs_grp.keys())
@@ -680,12 +749,15 @@ class _Reader:
                     f"{base}/obs/{key}",
                     f"obs key not in the file (available: {', '.join(available) or 'none'})",
                 )
-        obs = {key: self._obs(obs_grp, key, f"{base}/obs/{key}", n) for key in wanted}
+        return {key: self._obs(obs_grp, key, f"{base}/obs/{key}", n) for key in wanted}
 
+    def _next_obs_group(
+        self, grp: h5py.Group, base: str, obs: dict[str, np.ndarray], n: int
+    ) -> tuple[dict[str, np.ndarray], bool]:
+        """The demo's ``next_obs`` for the keys of ``obs``, and whether it was derived by shifting ``obs``."""
         next_grp = self.group(grp, "next_obs", f"{base}/next_obs", required=False)
-        derived = next_grp is None
         next_obs: dict[str, np.ndarray] = {}
-        for key in wanted:
+        for key in obs:
             if next_grp is None:
                 next_obs[key] = np.concatenate([obs[key][1:], obs[key][-1:]], axis=0)
                 continue
@@ -697,21 +769,7 @@ class _Reader:
                     f"{base}/next_obs/{key}", f"shape {arr.shape} differs from obs {obs[key].shape}"
                 )
             next_obs[key] = arr
-
-        model_file = attrs.pop("model_file", "")
-        attrs.pop("num_samples", None)
-        return DemoRecord(
-            name=name,
-            obs=obs,
-            next_obs=next_obs,
-            actions=actions,
-            rewards=rewards,
-            dones=dones,
-            states=states,
-            model_file=str(model_file),
-            attrs=attrs,
-            next_obs_derived=derived,
-        )
+        return next_obs, next_grp is None
 
     def _obs(self, grp: h5py.Group, key: str, field_name: str, n: int) -> np.ndarray:
         arr = self.dataset(grp, key, field_name)

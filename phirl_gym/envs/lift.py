@@ -156,6 +156,13 @@ class LiftEnv(ResumableEnv):
             self._kwargs["render_camera"] = camera
         self._env = robosuite.make("Lift", **self._kwargs)
         self._obs = self._env.reset()
+        self._set_spaces(obs_keys)
+        self._state_size = self.get_state().shape[0]
+        self._t = 0
+        self._read_geometry()
+
+    def _set_spaces(self, obs_keys: list[str] | tuple[str, ...] | None) -> None:
+        """Check the observation keys and set the observation and action spaces (closes the env on error)."""
         raw = self.raw_observation()
         keys = list(DEFAULT_OBS_KEYS if obs_keys is None else obs_keys)
         unknown = [k for k in keys if k not in raw]
@@ -169,9 +176,9 @@ class LiftEnv(ResumableEnv):
         bound = np.concatenate([np.full(self._obs_key_dims[k], _obs_bound(k), np.float32) for k in keys])
         self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self._env.action_dim,), np.float32)
-        self._state_size = self.get_state().shape[0]
-        self._t = 0
 
+    def _read_geometry(self) -> None:
+        """Read the table height, the cube's rest and success heights and the finger joints of the scene."""
         env = self._env
         self._table_z = float(env.model.mujoco_arena.table_offset[2])
         self._rest_z = self._table_z + float(env.cube.size[2])

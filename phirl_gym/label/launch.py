@@ -8,12 +8,17 @@ import sys
 import webbrowser
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from phirl_gym.data.annotate import DEFAULT_SEGMENTS
 from phirl_gym.data.collect import check_output_path
 from phirl_gym.errors import ConfigError
 from phirl_gym.label.frames import DEFAULT_CAMERAS, default_cache_dir, use_osmesa_unless_set
 from phirl_gym.label.store import check_annotator
+
+if TYPE_CHECKING:
+    from phirl_gym.label.frames import FrameRenderer
+    from phirl_gym.label.server import LabelSession
 
 
 def bind_local(port: int) -> socket.socket:
@@ -63,12 +68,10 @@ def serve(
         ConfigError: Bad options or port; DatasetError / AnnotationError: unreadable inputs.
     """
     use_osmesa_unless_set()  # before anything imports mujoco
-    import uvicorn
-
     from phirl_gym.data.robomimic import read_robomimic
     from phirl_gym.label.curves import RunCurves
     from phirl_gym.label.frames import FrameRenderer
-    from phirl_gym.label.server import LabelSession, create_app
+    from phirl_gym.label.server import LabelSession
     from phirl_gym.label.store import LabelStore, choose_demos
 
     path, target = Path(dataset), Path(out)
@@ -79,6 +82,17 @@ def serve(
     curves = None if run is None else RunCurves(Path(run), data)
     frames = FrameRenderer(path, data, tuple(cameras), Path(cache_dir) if cache_dir else default_cache_dir())
     session = LabelSession(store, frames, check_annotator(annotator, "--annotator"), curves)
+    sock = _listen_when_ready(frames, port)
+    url = f"http://127.0.0.1:{sock.getsockname()[1]}/"
+    print(f"phirl label: {len(store.tasks)} demos of {path.name}, labels to {target}", flush=True)
+    print(f"phirl label: open {url} (Ctrl+C stops)", flush=True)
+    if open_browser and (os.environ.get("DISPLAY") or sys.platform in ("darwin", "win32")):
+        webbrowser.open(url)
+    _serve_until_stopped(session, sock)
+
+
+def _listen_when_ready(frames: FrameRenderer, port: int) -> socket.socket:
+    """Bind ``port``, then wait for the frame renderer to be ready; on failure close both and re-raise."""
     sock = bind_local(port)
     try:
         frames.wait_ready()  # a missing OpenGL backend or an unknown camera ends here, in one line
@@ -86,17 +100,21 @@ def serve(
         frames.close()
         sock.close()
         raise
-    url = f"http://127.0.0.1:{sock.getsockname()[1]}/"
-    print(f"phirl label: {len(store.tasks)} demos of {path.name}, labels to {target}", flush=True)
-    print(f"phirl label: open {url} (Ctrl+C stops)", flush=True)
-    if open_browser and (os.environ.get("DISPLAY") or sys.platform in ("darwin", "win32")):
-        webbrowser.open(url)
+    return sock
+
+
+def _serve_until_stopped(session: LabelSession, sock: socket.socket) -> None:
+    """Serve the app of ``session`` on ``sock`` until interrupted; then close its renderer and the socket."""
+    import uvicorn
+
+    from phirl_gym.label.server import create_app
+
     app = create_app(session, sock.getsockname()[1])
     config = uvicorn.Config(app, log_level="warning", access_log=False)
     try:
         uvicorn.Server(config).run(sockets=[sock])
     finally:
-        frames.close()
+        session.frames.close()
         sock.close()
 
 

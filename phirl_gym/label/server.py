@@ -84,12 +84,22 @@ def create_app(session: LabelSession, port: int) -> FastAPI:
 
 def _demo_routes(session: LabelSession) -> APIRouter:
     """The ``/api`` routes: the session, each demo (its labels, frames, curves), saving, agreement."""
-    router, store, frames = APIRouter(), session.store, session.frames
+    router = APIRouter()
+    _add_view_routes(router, session)
+    _add_label_routes(router, session)
+    return router
 
-    def task(demo: str) -> LabelTask:
-        if demo not in store.tasks:
-            raise HTTPException(404, f"demo {demo!r} is not one of this session's demos")
-        return store.tasks[demo]
+
+def _task(store: LabelStore, demo: str) -> LabelTask:
+    """The labelling task of ``demo``; a 404 when it is not one of the session's demos."""
+    if demo not in store.tasks:
+        raise HTTPException(404, f"demo {demo!r} is not one of this session's demos")
+    return store.tasks[demo]
+
+
+def _add_view_routes(router: APIRouter, session: LabelSession) -> None:
+    """Add the read-only routes: the session, and each demo's boundaries and labels, frames and curves."""
+    store, frames = session.store, session.frames
 
     @router.get("/session")
     def describe() -> dict[str, Any]:
@@ -104,7 +114,7 @@ def _demo_routes(session: LabelSession) -> APIRouter:
 
     @router.get("/demos/{demo}")
     def demo_info(demo: str) -> dict[str, Any]:
-        boundaries = list(task(demo).boundaries)
+        boundaries = list(_task(store, demo).boundaries)
         frames.prefetch(demo)
         return {
             "demo": demo,
@@ -115,20 +125,25 @@ def _demo_routes(session: LabelSession) -> APIRouter:
 
     @router.get("/demos/{demo}/frames/{t}")
     def frame(demo: str, t: int) -> Response:
-        task(demo)
+        _task(store, demo)
         data = frames.frame(demo, t)
         return Response(data, media_type=frames.media_type, headers={"Cache-Control": _FRAME_CACHE_CONTROL})
 
     @router.get("/demos/{demo}/curves")
     def curves(demo: str) -> dict[str, Any]:
-        task(demo)
+        _task(store, demo)
         if session.curves is None:
             raise HTTPException(404, "no --run given")
         return session.curves.along(demo)
 
+
+def _add_label_routes(router: APIRouter, session: LabelSession) -> None:
+    """Add the routes that save a demo's labels and report the annotators' agreement."""
+    store = session.store
+
     @router.post("/demos/{demo}/labels")
     async def save(demo: str, request: Request) -> dict[str, Any]:
-        task(demo)
+        _task(store, demo)
         try:
             body = json.loads(await request.body())
         except ValueError as exc:
@@ -142,8 +157,6 @@ def _demo_routes(session: LabelSession) -> APIRouter:
     @router.get("/agreement")
     def agreement() -> list[dict[str, Any]]:
         return store.agreement()
-
-    return router
 
 
 __all__ = ["STATIC_DIR", "LabelSession", "LocalOnly", "create_app"]
