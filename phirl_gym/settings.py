@@ -23,7 +23,7 @@ from phirl_gym.errors import ConfigError
 from phirl_gym.wrappers import ENV_REWARD, REWARD_KINDS
 
 #: Trainer defaults per env. PointLift's run eight discriminator and eight shaping steps, both at lr
-#: 3e-4, every 50 env steps; README.md has the measurements behind them. Both envs cap the
+#: 3e-4, every 50 env steps; docs/experiments.md has the measurements behind them. Both envs cap the
 #: discriminator's confidence (label smoothing 0.2), penalise its slope (gradient penalty 1) and leave
 #: PHIRL's potential ``h`` to progress, out of the discriminator's logit (docs/experiments.md, sections
 #: 9-16; Lift's are not yet measured). PointLift fits ``h`` across demos at κ 20 and three times that
