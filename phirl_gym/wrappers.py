@@ -192,7 +192,7 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     the path (as a string) and survives ``spec.to_json()``; given a RewardNet, it holds a copy of the net,
     which ``gym.make(spec)`` reuses in this process, but JSON cannot store it (save the net and pass its
     path for that). ``gymnasium.make("phirl_gym/Lift-v0", reward_model=...)`` builds env and wrapper in
-    one call (:class:`phirl_gym.envs.EnvFactory`).
+    one call (:class:`phirl_gym.registration.EnvFactory`).
 
     Example:
         >>> env = PHIRLReward(gym.make("phirl_gym/Lift-v0"), "runs/x/reward.safetensors")

@@ -284,11 +284,10 @@ def _fake_cell(grid, root, cell, files, success, commit, **change):
 
 
 def _files(grid, root):
-    from phirl_gym.sweep.runner import files_key
 
     (root / "data").mkdir(parents=True)
     files = {
-        files_key(grid, c): {
+        grid.files_key(c): {
             "dataset": f"/x/{c.dataset}_data{c.seed}.hdf5",
             "annotations": f"/x/{c.seed}.json",
         }
@@ -300,7 +299,6 @@ def _files(grid, root):
 
 def test_the_test_report_refuses_a_cell_not_run_as_registered(tmp_path):
     from phirl_gym.sweep import write_report
-    from phirl_gym.sweep.runner import files_key
 
     grid, root = grid_from_dict({**TEST, "methods": ["phirl", "airl"]}), tmp_path / "test"
     files = _files(grid, root)
@@ -309,7 +307,7 @@ def test_the_test_report_refuses_a_cell_not_run_as_registered(tmp_path):
     for cell in grid.cells():
         commit = "old" if (cell.method, cell.seed) == ("airl", 200) else "abc"
         key = (cell.method, cell.seed)
-        _fake_cell(grid, root, cell, files[files_key(grid, cell)], 0.8, commit, **changed.get(key, {}))
+        _fake_cell(grid, root, cell, files[grid.files_key(cell)], 0.8, commit, **changed.get(key, {}))
     report = write_report(grid, root)
     assert set(report["refused"]) == {"mh/airl/seed200", "mh/airl/seed201", "mh/phirl/seed201"}
     assert "commit old" in report["refused"]["mh/airl/seed200"]
@@ -322,7 +320,6 @@ def test_the_test_report_refuses_a_cell_not_run_as_registered(tmp_path):
 
 def test_the_tuning_report_ranks_each_method_s_configurations_by_the_grid_s_rule(tmp_path):
     from phirl_gym.sweep import write_report
-    from phirl_gym.sweep.runner import files_key
 
     grid, root = grid_from_dict(TUNE), tmp_path / "tune"
     files = _files(grid, root)
@@ -333,7 +330,7 @@ def test_the_tuning_report_ranks_each_method_s_configurations_by_the_grid_s_rule
         ("airl", "top"): 0.2,
     }
     for cell in grid.cells():
-        _fake_cell(grid, root, cell, files[files_key(grid, cell)], success[cell.method, cell.variant], None)
+        _fake_cell(grid, root, cell, files[grid.files_key(cell)], success[cell.method, cell.variant], None)
     report = write_report(grid, root)
     assert (
         report["tuning"]["mh/phirl"]["winner"] == "top"

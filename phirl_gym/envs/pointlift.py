@@ -8,6 +8,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from phirl_gym._version import __version__
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.envs._common import ResumableEnv, TaskState, check_action, check_state, staged_progress
 from phirl_gym.errors import ConfigError
@@ -321,8 +322,6 @@ class PointLiftEnv(ResumableEnv):
             "reward_shaping": self.reward_shaping,
             "reward_scale": self.reward_scale,
         }
-        from phirl_gym import __version__
-
         return {
             "env_name": _ENV_NAME,
             "type": 2,

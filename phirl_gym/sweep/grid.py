@@ -74,6 +74,8 @@ else:  # pragma: no cover - Python 3.10
 
 #: Fields of a cell's run that the grid owns (a [config] or variant setting them is refused).
 _GRID_OWNED = ("env", "dataset", "annotations", "method", "seed", "timesteps")
+#: Under a sweep's ``<out>/data``: every dataset's files, by :meth:`Grid.files_key`.
+FILES_FILE = "files.json"
 #: Data seed offset of a held-out set whose seed the grid does not give.
 HELDOUT_SEED_OFFSET = 1000
 #: A grid's phases: a probe (no phase), the tuning of each method's settings, the pre-registered test.
@@ -175,6 +177,10 @@ class Grid:
         if self.search:
             return dict(self.search[cell.method][cell.variant])
         return {k: v for k, v in (self.variants or {"": {}})[cell.variant].items() if k != "methods"}
+
+    def files_key(self, cell: Cell) -> str:
+        """The key of a cell's data files under ``<out>/data``: its dataset's, per seed if drawn so."""
+        return f"{cell.dataset}@{cell.seed}" if self.datasets[cell.dataset].per_seed else cell.dataset
 
     def run_config(self, cell: Cell, dataset: str, annotations: str) -> RunConfig:
         """The RunConfig of a cell."""

@@ -16,7 +16,7 @@ from typing import Any
 
 from phirl_gym.data import write_atomic
 from phirl_gym.errors import ConfigError
-from phirl_gym.sweep.grid import Cell, Grid
+from phirl_gym.sweep.grid import FILES_FILE, Cell, Grid
 
 #: A test grid's record of the commits it runs at (:func:`preregistration`).
 PREREGISTRATION_FILE = "preregistration.json"
@@ -86,7 +86,6 @@ def refused_cells(grid: Grid, root: Path, cells: dict[Cell, dict[str, Any]]) -> 
         cells: Each finished cell's ``cell.json``.
     """
     from phirl_gym.settings import RunConfig
-    from phirl_gym.sweep.runner import FILES_FILE, files_key
     from phirl_gym.train import resolve
 
     files = json.loads((root / "data" / FILES_FILE).read_text())
@@ -107,7 +106,7 @@ def refused_cells(grid: Grid, root: Path, cells: dict[Cell, dict[str, Any]]) -> 
             given = dataclasses.replace(given, horizon=horizons[grid.env])
         diff = stored.differences(given, ignore=_PATHS)
         for name in _PATHS:
-            have, want = Path(getattr(stored, name)).name, Path(files[files_key(grid, cell)][name]).name
+            have, want = Path(getattr(stored, name)).name, Path(files[grid.files_key(cell)][name]).name
             if have != want:
                 diff[name] = (have, want)
         if diff:

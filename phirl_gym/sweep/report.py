@@ -31,9 +31,9 @@ from scipy import stats
 from phirl_gym.data import atomic_path, write_atomic
 from phirl_gym.evaluate import two_proportion_test
 from phirl_gym.run_files import REWARD_FILE
-from phirl_gym.sweep.grid import Cell, Grid
+from phirl_gym.sweep.grid import FILES_FILE, Cell, Grid
 from phirl_gym.sweep.prereg import PREREGISTRATION_FILE, refused_cells
-from phirl_gym.sweep.runner import CELL_FILE, FAILED_FILE, FILES_FILE, files_key
+from phirl_gym.sweep.runner import CELL_FILE, FAILED_FILE
 
 #: Success an evaluation must reach to count as solved (steps to 80%, stability).
 SOLVED = 0.8
@@ -478,7 +478,7 @@ def _reward_plots(grid: Grid, root: Path) -> list[str]:
             run = root / cell.path
             # BC learns no reward; GAIL's reads actions, not the demos' states alone
             has_net = (run / CELL_FILE).exists() and (run / REWARD_FILE).exists() and cell.method != "gail"
-            if files_key(grid, cell) == key and cell.method.upper() not in nets and has_net:
+            if grid.files_key(cell) == key and cell.method.upper() not in nets and has_net:
                 nets[cell.method.upper()] = RewardNet.load(run / REWARD_FILE)
         if not nets or not f.get("heldout_dataset"):
             continue

@@ -22,12 +22,10 @@ from typing import Any
 from phirl_gym.checkpoints import POINTER
 from phirl_gym.data import write_atomic
 from phirl_gym.errors import ConfigError
-from phirl_gym.sweep.grid import Cell, Grid
+from phirl_gym.sweep.grid import FILES_FILE, Cell, Grid
 from phirl_gym.sweep.prereg import git, preregistration
 
 CELL_FILE, FAILED_FILE = "cell.json", "failed.json"
-#: Under ``<out>/data``: every dataset's files (the report reads the held-out sets from it).
-FILES_FILE = "files.json"
 
 
 @dataclass(frozen=True)
@@ -52,11 +50,6 @@ def _collect_and_annotate(env: str, preset: str, stem: Path, n_demos: int | None
     return str(data), str(ann)
 
 
-def files_key(grid: Grid, cell: Cell) -> str:
-    """The key of a cell's files in :func:`prepare_datasets`' map: its dataset's, per seed if drawn so."""
-    return f"{cell.dataset}@{cell.seed}" if grid.datasets[cell.dataset].per_seed else cell.dataset
-
-
 def print_now(line: str) -> None:
     """Prints a progress line at once, so a log file written under nohup keeps up."""
     print(line, flush=True)
@@ -65,7 +58,7 @@ def print_now(line: str) -> None:
 def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print_now) -> dict[str, Files]:
     """Collect and annotate every preset dataset (once: existing files are reused) under ``out/data``.
 
-    Returns the files by :func:`files_key`: a dataset drawn ``per_seed`` has one entry per seed.
+    Returns the files by :meth:`Grid.files_key`: a dataset drawn ``per_seed`` has one entry per seed.
     """
     folder = out / "data"
     folder.mkdir(parents=True, exist_ok=True)
@@ -246,7 +239,7 @@ def _dispatch(
     remote = ray.remote(num_cpus=1, max_retries=0)(cell_fn)
     pending = {}
     for cell in todo:
-        f = files[files_key(grid, cell)]
+        f = files[grid.files_key(cell)]
         config = json.loads(grid.run_config(cell, f.dataset, f.annotations).to_json())
         extra = {"eval_seed": grid.eval_seed, "phase": grid.phase, "commit": commit} if grid.phase else {}
         pending[remote.remote(config, str(root / cell.path), grid.episodes, f, **extra)] = cell
@@ -284,9 +277,7 @@ def _collect(ray: Any, ref: Any, run: Path, cell: Cell, say: Callable[[str], Non
 __all__ = [
     "CELL_FILE",
     "FAILED_FILE",
-    "FILES_FILE",
     "Files",
-    "files_key",
     "prepare_datasets",
     "remove_checkpoints",
     "run_cell",
