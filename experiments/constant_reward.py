@@ -32,8 +32,8 @@ from phirl_gym.envs import ENV_IDS
 from phirl_gym.evaluate import evaluate_policy
 from phirl_gym.expert import load_demonstrations
 from phirl_gym.periodic import EVAL_SEED_OFFSET
+from phirl_gym.presets import preset
 from phirl_gym.replay import PHIRLReplayBuffer
-from phirl_gym.settings import DEFAULT_ALGO
 from phirl_gym.wrappers import EndAtSuccess
 
 ENV_ID = ENV_IDS["pointlift"]
@@ -84,7 +84,7 @@ def run(
 
     env = make_vec_env(ENV_ID, n_envs=1, seed=seed, wrapper_class=wrap)
     buffer = {"replay_buffer_class": PHIRLReplayBuffer} if fixed else {}
-    model = SAC("MlpPolicy", env, seed=seed, **DEFAULT_ALGO[("pointlift", "sac")], **buffer)
+    model = SAC("MlpPolicy", env, seed=seed, **preset("pointlift").algo_kwargs("sac"), **buffer)
     if fixed:
         use_fixed_reward(model, Path(reward), dataset)
     curve = []
@@ -125,7 +125,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"reward": args.reward, "terminate_on_success": terminate, "timesteps": args.timesteps}
     result["eval_every"] = args.eval_every
-    result["sac"] = DEFAULT_ALGO[("pointlift", "sac")]
+    result["sac"] = preset("pointlift").algo_kwargs("sac")
     result["runs"] = runs
     name = "fixed_reward" if fixed else "env_reward" if args.reward == "env" else "constant_reward"
     name += "" if terminate else "_no_termination"

@@ -29,7 +29,7 @@ from phirl_gym.data import load_annotations, read_robomimic, write_atomic
 from phirl_gym.data.annotate import oracle_at_boundaries
 from phirl_gym.envs import ENV_IDS
 from phirl_gym.expert import load_demonstrations
-from phirl_gym.settings import DEFAULT_TRAINER
+from phirl_gym.presets import preset
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "defaults (eq. 7 + 8)": {},
@@ -77,7 +77,7 @@ def main() -> None:
     for name, overrides in variants.items():
         rows = []
         for seed in (int(s) for s in args.seeds.split(",")):
-            config = TrainerConfig.from_dict({**DEFAULT_TRAINER[args.env], **overrides, "seed": seed})
+            config = TrainerConfig.from_dict({**preset(args.env).trainer, **overrides, "seed": seed})
             trainer = Trainer(demos.obs_dim, config, demos.obs_keys)
             trainer.add_annotated_demos(demos.annotated)
             done = 0

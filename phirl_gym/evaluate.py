@@ -24,10 +24,10 @@ from scipy import stats
 from stable_baselines3 import PPO, SAC
 
 from phirl_gym.data import atomic_path
-from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
+from phirl_gym.presets import preset
 from phirl_gym.run_files import ACTOR_FILE, read_run_config, run_choice
-from phirl_gym.settings import CHOICES
+from phirl_gym.settings import choices
 
 
 def evaluate_policy(
@@ -153,11 +153,11 @@ def evaluate_run(
     run_dir = Path(run)
     config = read_run_config(run_dir)
     algo_name, env_name, method = (
-        run_choice(config, run_dir, name, CHOICES[name]) for name in ("algo", "env", "method")
+        run_choice(config, run_dir, name, choices()[name]) for name in ("algo", "env", "method")
     )
     env_horizon = horizon if horizon is not None else config.get("horizon")
     kwargs = {} if env_horizon is None else {"horizon": env_horizon}
-    env = gym.make(ENV_IDS[env_name], **kwargs)
+    env = gym.make(preset(env_name).env_id, **kwargs)
     model = _load_policy(run_dir, config, algo_name, env)
     try:
         result = evaluate_policy(model, env, episodes=episodes, seed=seed, horizon=env_horizon)

@@ -23,7 +23,6 @@ from phirl_gym.checkpoints import Stateful, save_checkpoint
 from phirl_gym.data import atomic_path, write_atomic
 from phirl_gym.data.annotate import DEFAULT_SEGMENTS, equal_boundaries
 from phirl_gym.data.annotators import annotate_demo, default_annotators
-from phirl_gym.envs import ENV_IDS
 from phirl_gym.evaluate import evaluate_policy
 from phirl_gym.settings import RunConfig
 from phirl_gym.wrappers import PHIRLVecReward
@@ -34,7 +33,7 @@ EVAL_SEED_OFFSET = 10_000
 
 def make_eval_env(config: RunConfig) -> gym.Env:
     """A single env of the run's kind and horizon, separate from the training envs."""
-    return gym.make(ENV_IDS[config.env], **config.env_kwargs())
+    return gym.make(config.env_id, **config.env_kwargs())
 
 
 class _PeriodicCallback(BaseCallback):

@@ -49,7 +49,7 @@ from phirl_gym.data.collect import (
 from phirl_gym.errors import ConfigError
 from phirl_gym.periodic import make_eval_env
 from phirl_gym.run_files import CONFIG_FILE, read_run_config, run_choice
-from phirl_gym.settings import CHOICES, RunConfig
+from phirl_gym.settings import RunConfig, choices
 
 #: Mixed into the episode seeds, apart from the other seed streams derived from the same seed.
 ROLLOUT_SEED_TAG = 0x0B011
@@ -111,7 +111,7 @@ def read_stored_config(run_dir: Path) -> RunConfig:
     """
     data = read_run_config(run_dir)
     for name in ("env", "algo"):
-        run_choice(data, run_dir, name, CHOICES[name])
+        run_choice(data, run_dir, name, choices()[name])
     try:
         return RunConfig.from_stored(data)
     except ConfigError as err:

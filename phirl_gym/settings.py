@@ -1,8 +1,8 @@
 """Every setting of a training run in one place: :class:`RunConfig` and its per-env defaults.
 
 A run's settings come from three layers, resolved once by :meth:`RunConfig.resolved`: the field
-defaults of :class:`RunConfig` and :class:`~phirl_gym.TrainerConfig`, the per-env tables below
-(:data:`DEFAULT_RUN`, :data:`DEFAULT_TRAINER`, :data:`DEFAULT_ALGO`), then what the user gave. A run
+defaults of :class:`RunConfig` and :class:`~phirl_gym.TrainerConfig`, the task's preset file
+(:mod:`phirl_gym.presets`: its ``run``, ``trainer`` and ``algo`` tables), then what the user gave. A run
 stores the resolved config as ``config.json``, so it says what it actually used.
 """
 
@@ -18,105 +18,9 @@ from typing import Any
 from phirl_gym import _core
 from phirl_gym._typecheck import check_types
 from phirl_gym.config import TrainerConfig
-from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError
+from phirl_gym.presets import preset, presets
 from phirl_gym.wrappers import ENV_REWARD, REWARD_KINDS
-
-#: Trainer defaults per env. PointLift's run eight discriminator and eight shaping steps, both at lr
-#: 3e-4, every 50 env steps; docs/experiments.md has the measurements behind them. Both envs cap the
-#: discriminator's confidence (label smoothing 0.2), penalise its slope (gradient penalty 1) and leave
-#: PHIRL's potential ``h`` to progress, out of the discriminator's logit (docs/experiments.md, sections
-#: 9-16; Lift's are not yet measured). PointLift fits ``h`` across demos at κ 20 and three times that
-#: scale, decayed (section 26). Both pay the potential's level at weight 0.25 above the threshold
-#: ``level_from`` 0.8 sets (reward ``f_neg_top``; sections 28 and 32).
-#: The trainer defaults both envs share.
-_SHARED_TRAINER: dict[str, Any] = {
-    "hidden": (64, 64),
-    "disc_lr": 3e-4,
-    "disc_batch_size": 256,
-    "n_shape": 8,
-    "label_smoothing": 0.2,
-    "grad_penalty": 1.0,
-    "disc_trains_potential": False,
-    "disc_sees_potential": False,
-    "level_weight": 0.25,
-}
-DEFAULT_TRAINER: dict[str, dict[str, Any]] = {
-    "pointlift": {
-        **_SHARED_TRAINER,
-        "shape_lr": 3e-4,
-        "n_disc": 8,
-        "progress_scale": 20.0,
-        "potential_scale": 3.0,
-        "potential_decay": 0.003,
-        "phi_pairs": "all",
-    },
-    "lift": {**_SHARED_TRAINER, "shape_lr": 1e-3, "n_disc": 1},
-}
-#: Loop defaults per env (the RunConfig fields whose default is None). PointLift evaluates its policy
-#: every 1000 steps (20 episodes in lockstep, ~0.03 s); a Lift evaluation costs ~20 s (10 x 300 steps).
-#: PointLift's episodes run the whole horizon, as Lift's do in the paper, with PHIRL's online step every
-#: 2000 steps (docs/experiments.md, section 27), and the policy is paid the potential's level near success
-#: (``f_neg_top``, section 28). So do Lift's, without the online step: ending at success never taught the
-#: policy to hold the cube, which robosuite's dense reward of an evaluation pays (section 32). Lift's SAC
-#: starts from the demos cloned into its actor, keeps them with a BC term of 100 and draws half of every
-#: batch from them: without that SAC undid the clone on every reward tried (sections 29-30).
-DEFAULT_RUN: dict[str, dict[str, Any]] = {
-    "pointlift": {
-        "update_every": 50,
-        "policy_window": 1000,
-        "eval_every": 1000,
-        "eval_episodes": 20,
-        "terminate_on_success": False,
-        "reward": "f_neg_top",
-        "online_every": 2000,
-        "n_envs": 1,
-        "subproc_envs": False,
-        "overlap_updates": False,
-        "updates_per_step": 1.0,
-        "demo_batch_fraction": 0.0,
-        "bc_steps": 0,
-        "bc_weight": 0.0,
-        "shape_warmup": 0,
-        "bc_keep": 1.0,
-    },
-    "lift": {
-        "update_every": 100,
-        "policy_window": 2500,
-        "eval_every": 25_000,
-        "eval_episodes": 10,
-        "terminate_on_success": False,
-        "reward": "f_neg_top",
-        "online_every": 0,
-        "n_envs": 2,
-        "subproc_envs": True,
-        "overlap_updates": True,
-        "updates_per_step": 0.5,
-        "demo_batch_fraction": 0.5,
-        "bc_steps": 10_000,
-        "bc_weight": 100.0,
-        "shape_warmup": 200,
-        "bc_keep": 0.5,
-    },
-}
-#: SB3 defaults per env and algorithm. SAC's actor and critic use torch's fused Adam (one kernel per step
-#: instead of a few per tensor): ~10% faster PointLift SAC steps here (4.6 against 5.2 ms). PointLift's
-#: SAC starts its entropy coefficient at 0.1 (SB3: 1) and updates after 200 steps: both methods then reach
-#: 80% success in about half the steps (docs/experiments.md, sections 17-18; Lift's are not measured).
-DEFAULT_ALGO: dict[tuple[str, str], dict[str, Any]] = {
-    ("pointlift", "sac"): {
-        "learning_starts": 200,
-        "ent_coef": "auto_0.1",
-        "policy_kwargs": {"net_arch": [64, 64], "optimizer_kwargs": {"fused": True}},
-    },
-    ("pointlift", "ppo"): {"n_steps": 1024, "batch_size": 256, "policy_kwargs": {"net_arch": [64, 64]}},
-    ("lift", "sac"): {
-        "learning_starts": 1000,
-        "ent_coef": "auto_0.1",
-        "policy_kwargs": {"net_arch": [256, 256], "optimizer_kwargs": {"fused": True}},
-    },
-    ("lift", "ppo"): {"n_steps": 2048, "batch_size": 256, "policy_kwargs": {"net_arch": [256, 256]}},
-}
 
 #: Adam steps of the BC baseline (``method = "bc"``) when ``bc_steps`` does not say: on Lift PH the fit's
 #: mean squared error was 0.015, 0.017, 0.012 and 0.010 after 2000-8000 steps (docs/experiments.md,
@@ -166,9 +70,8 @@ _LOWEST = {
     "critic_warmup_steps": 0,
     "torch_threads": 1,
 }
-#: The allowed values of the RunConfig fields that take one of a few.
-CHOICES: dict[str, tuple[str, ...]] = {
-    "env": tuple(ENV_IDS),
+#: The allowed values of the RunConfig fields that take one of a few, but ``env`` (:func:`choices`).
+_CHOICES: dict[str, tuple[str, ...]] = {
     "method": ("phirl", "airl", "gail", "bc", "dense", "sparse"),
     "algo": ("sac", "ppo"),
     "reward": (*REWARD_KINDS, ENV_REWARD),
@@ -177,11 +80,16 @@ CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
+def choices() -> dict[str, tuple[str, ...]]:
+    """The allowed values of the RunConfig fields that take one of a few; ``env``: the presets' names."""
+    return {"env": tuple(presets()), **_CHOICES}
+
+
 @dataclass
 class RunConfig:
     """Everything that defines a training run (stored resolved as ``config.json``; a resume must match it).
 
-    Fields whose default is None take the env's value from :data:`DEFAULT_RUN` (:meth:`resolved`);
+    Fields whose default is None take the env's value from its preset's ``run`` table (:meth:`resolved`);
     ``hold_success`` holds the demos' last states whenever episodes do not end at success.
     """
 
@@ -359,7 +267,7 @@ class RunConfig:
             ConfigError: An unknown env or algo, or an invalid trainer field.
         """
         self._check_choices()
-        loop = {name: value for name, value in DEFAULT_RUN[self.env].items() if getattr(self, name) is None}
+        loop = {name: value for name, value in preset(self.env).run.items() if getattr(self, name) is None}
         if self.algo != "sac":  # no actor to clone into, no replay buffer to draw demos from
             loop.update({name: off for name, off in _NO_DEMO_USE.items() if getattr(self, name) is None})
         if not self.expert_in_replay and self.demo_batch_fraction is None:
@@ -384,7 +292,7 @@ class RunConfig:
             **loop,
             trainer=_plain(self.trainer_config().to_dict()),
             online_demos=_plain(self.online_demos),
-            algo_kwargs=_plain({**DEFAULT_ALGO[(self.env, self.algo)], **self.algo_kwargs}),
+            algo_kwargs=_plain({**preset(self.env).algo_kwargs(self.algo), **self.algo_kwargs}),
         )
 
     def _resolved_demo_choice(self, loop: dict[str, Any]) -> dict[str, Any]:
@@ -419,7 +327,7 @@ class RunConfig:
         AIRL has no shaping, so its shaping weights are 0 and its discriminator always sees and trains ``h``.
         """
         self._check_choices()
-        config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
+        config = TrainerConfig.from_dict({**preset(self.env).trainer, **self.trainer, "seed": self.seed})
         if self.method in ("airl", "gail"):
             config = dataclasses.replace(
                 config, **(_AIRL_TRAINER if self.method == "airl" else _GAIL_TRAINER)
@@ -432,9 +340,9 @@ class RunConfig:
         This run's trainer config; for AIRL, whose own has no shaping, with PHIRL's shaping settings of the
         env restored, so that AIRL can start from the clone PHIRL's run of the seed starts from.
         """
-        config = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], **self.trainer, "seed": self.seed})
+        config = TrainerConfig.from_dict({**preset(self.env).trainer, **self.trainer, "seed": self.seed})
         if self.method == "airl":
-            phirl = TrainerConfig.from_dict({**DEFAULT_TRAINER[self.env], "seed": self.seed})
+            phirl = TrainerConfig.from_dict({**preset(self.env).trainer, "seed": self.seed})
             config = dataclasses.replace(config, **{name: getattr(phirl, name) for name in _AIRL_TRAINER})
         return config
 
@@ -574,9 +482,10 @@ class RunConfig:
             )
 
     def _check_choices(self) -> None:
-        for name, allowed in CHOICES.items():
+        preset(self.env)  # an unknown env is refused first, naming the known ones
+        for name, allowed in choices().items():
             value = getattr(self, name)
-            unset = value is None and (name in DEFAULT_RUN.get(self.env, {}) or name == "bc_demos")
+            unset = value is None and (name in preset(self.env).run or name == "bc_demos")
             if value not in allowed and not unset:
                 raise ConfigError(f"{name} must be one of {sorted(allowed)}, got {value!r}")
 
@@ -587,6 +496,15 @@ class RunConfig:
             for f in dataclasses.fields(self)
             if f.name not in ignore and getattr(self, f.name) != getattr(other, f.name)
         }
+
+    @property
+    def env_id(self) -> str:
+        """The gymnasium id of the run's env (its preset's ``env_id``).
+
+        Raises:
+            ConfigError: No preset is named ``env``.
+        """
+        return preset(self.env).env_id
 
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of the run's env (its horizon, when the config sets one)."""
@@ -636,11 +554,8 @@ def _plain(value: Any) -> Any:
 __all__ = [
     "BC_DEMOS",
     "BC_STEPS",
-    "CHOICES",
-    "DEFAULT_ALGO",
-    "DEFAULT_RUN",
-    "DEFAULT_TRAINER",
     "ENV_REWARD_METHODS",
     "LOG_PI_MODES",
     "RunConfig",
+    "choices",
 ]

@@ -40,7 +40,6 @@ from phirl_gym._core import AnnotatedDemo
 from phirl_gym.callbacks import PHIRLCallback, PPOPHIRLCallback, SACPHIRLCallback
 from phirl_gym.checkpoints import Checkpoint, Stateful, has_checkpoint, load_checkpoint
 from phirl_gym.data import write_atomic
-from phirl_gym.envs import ENV_IDS
 from phirl_gym.errors import ConfigError, DatasetError
 from phirl_gym.evaluate import evaluate_policy, save_actor
 from phirl_gym.expert import Demonstrations, ExpertData, load_demonstrations
@@ -79,7 +78,7 @@ def resolve(config: RunConfig) -> RunConfig:
     """The resolved config (:meth:`RunConfig.resolved`), with the horizon read off the env when unset."""
     resolved = config.resolved()
     if resolved.horizon is None:
-        env = gym.make(ENV_IDS[config.env])
+        env = gym.make(config.env_id)
         resolved = dataclasses.replace(resolved, horizon=int(env.unwrapped.horizon))
         env.close()
     return resolved
@@ -96,7 +95,7 @@ def make_env(config: RunConfig) -> VecEnv:
     With ``subproc_envs`` each env steps in its own process.
     """
     return make_vec_env(
-        functools.partial(_training_env, ENV_IDS[config.env]),
+        functools.partial(_training_env, config.env_id),
         n_envs=config.n_envs,
         seed=config.seed,
         env_kwargs=config.training_env_kwargs(),
@@ -177,7 +176,7 @@ def _online_demos(config: RunConfig, demos: Demonstrations, **load: Any) -> list
     """
     annotated: list[AnnotatedDemo] = []
     for dataset, labels in config.online_demos:
-        rollouts = load_demonstrations(ENV_IDS[config.env], dataset, labels, **load)
+        rollouts = load_demonstrations(config.env_id, dataset, labels, **load)
         if rollouts.obs_dim != demos.obs_dim:
             raise DatasetError(
                 f"{dataset}: obs: {rollouts.obs_dim} values per step over {', '.join(rollouts.obs_keys)}; "
@@ -232,7 +231,7 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         "terminal_at_success": config.terminate_on_success and not config.keep_terminal_potential,
         "hold_until": config.horizon if config.hold_success else 0,
     }
-    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, annotations, config.filter_key, **load)
+    demos = load_demonstrations(config.env_id, config.dataset, annotations, config.filter_key, **load)
     online = _online_demos(config, demos, **load)
     if config.method == "dense":
         _check_recorded_rewards(demos)
@@ -321,7 +320,7 @@ def _demo_ranking(
 
 def _ranking_trainer(config: RunConfig) -> Trainer:
     """A PHIRL reward warmed up on the annotated demos only to rank them: a ranked clone for any method."""
-    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, config.annotations, config.filter_key)
+    demos = load_demonstrations(config.env_id, config.dataset, config.annotations, config.filter_key)
     trainer = Trainer(demos.obs_dim, config.ranking_trainer_config(), demos.obs_keys)
     trainer.add_annotated_demos(demos.annotated)
     trainer.warm_up(config.shape_warmup)
@@ -385,7 +384,7 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
     ``bc_demos`` chooses the demos as for any SAC run's clone: a ranked clone keeps those PHIRL's run of
     the seed would keep, ranked by the same warmed-up reward.
     """
-    demos = load_demonstrations(ENV_IDS[config.env], config.dataset, None, config.filter_key)
+    demos = load_demonstrations(config.env_id, config.dataset, None, config.filter_key)
     cloned = _cloned_demos(config, run_dir, demos, None, fresh=True, load={})
     env = make_eval_env(config)
     model = SAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)

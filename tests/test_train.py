@@ -15,7 +15,8 @@ from phirl_gym import Trainer, TrainerConfig
 from phirl_gym.data.annotate import DEFAULT_SEGMENTS
 from phirl_gym.errors import ConfigError
 from phirl_gym.periodic import OnlineAnnotationCallback
-from phirl_gym.settings import DEFAULT_ALGO, DEFAULT_RUN, DEFAULT_TRAINER, RunConfig
+from phirl_gym.presets import preset
+from phirl_gym.settings import RunConfig
 
 
 def config(**fields):
@@ -25,7 +26,7 @@ def config(**fields):
 def test_unset_loop_fields_take_the_env_defaults():
     for env in ("pointlift", "lift"):
         run = config(env=env).resolved()
-        assert {name: getattr(run, name) for name in DEFAULT_RUN[env]} == DEFAULT_RUN[env]
+        assert {name: getattr(run, name) for name in preset(env).run} == preset(env).run
     assert config(eval_episodes=3).resolved().eval_episodes == 3
 
 
@@ -34,10 +35,10 @@ def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
     assert run.resolved() == run
     assert set(run.trainer) == {f.name for f in dataclasses.fields(TrainerConfig)}
     assert run.trainer["n_disc"] == 3 and run.trainer["w_r"] == 0.0  # override kept, AIRL's weights
-    assert run.trainer["hidden"] == list(DEFAULT_TRAINER["pointlift"]["hidden"])
+    assert run.trainer["hidden"] == list(preset("pointlift").trainer["hidden"])
     assert (
         run.algo_kwargs["batch_size"] == 64
-        and run.algo_kwargs["learning_starts"] == DEFAULT_ALGO[("pointlift", "sac")]["learning_starts"]
+        and run.algo_kwargs["learning_starts"] == preset("pointlift").algo_kwargs("sac")["learning_starts"]
     )
     assert RunConfig.from_dict(json.loads(run.to_json())) == run  # what config.json holds compares equal
 

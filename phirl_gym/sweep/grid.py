@@ -65,7 +65,7 @@ from typing import Any
 from phirl_gym._typecheck import check_types
 from phirl_gym.data.collect import PRESETS
 from phirl_gym.errors import ConfigError
-from phirl_gym.settings import CHOICES, RunConfig
+from phirl_gym.settings import RunConfig, choices
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -273,7 +273,7 @@ def _check(grid: Grid) -> None:
     variants = [
         (f"variants.{k}", {f: x for f, x in v.items() if f != "methods"}) for k, v in grid.variants.items()
     ]
-    known = CHOICES["method"]
+    known = choices()["method"]
     for name, fields in grid.variants.items():
         methods = fields.get("methods", grid.methods)
         if not isinstance(methods, list) or not methods or not set(methods) <= set(known):
@@ -311,8 +311,8 @@ def _check_phase(grid: Grid) -> None:
     if grid.search and grid.variants:
         raise ConfigError("variants: a tuning grid's columns are its search space")
     for method, configs in grid.search.items():
-        if method not in CHOICES["method"]:
-            raise ConfigError(f"search.{method}: not a method ({', '.join(CHOICES['method'])})")
+        if method not in choices()["method"]:
+            raise ConfigError(f"search.{method}: not a method ({', '.join(choices()['method'])})")
         if (
             not isinstance(configs, dict)
             or not configs
