@@ -64,14 +64,27 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k not in _TIMING} for row in csv.DictReader(f)]
 
 
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[Any, ...], tuple[Path, Path]]:
+    """Each golden run's dataset and annotations, drawn once per (env, preset, demos, fraction)."""
+    out = {}
+    for spec in RUNS.values():
+        key = (spec["env"], *spec["data"])
+        if key not in out:
+            env, preset, n_demos, fraction = key
+            folder = tmp_path_factory.mktemp(f"{env}_{preset}")
+            data, ann = folder / "d.hdf5", folder / "a.json"
+            collect(env, preset, data, n_demos=n_demos, seed=0, progress=False)
+            annotate(data, ann, fraction=fraction, seed=0, progress=False)
+            out[key] = (data, ann)
+    return out
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(RUNS))
-def test_a_golden_run_reproduces_its_committed_curves(name, tmp_path):
+def test_a_golden_run_reproduces_its_committed_curves(name, datasets, tmp_path):
     spec = RUNS[name]
-    preset, n_demos, fraction = spec["data"]
-    data, ann = tmp_path / "d.hdf5", tmp_path / "a.json"
-    collect(spec["env"], preset, data, n_demos=n_demos, seed=0, progress=False)
-    annotate(data, ann, fraction=fraction, seed=0, progress=False)
+    data, ann = datasets[(spec["env"], *spec["data"])]
     config = RunConfig(env=spec["env"], dataset=str(data), annotations=str(ann), seed=0, **spec["fields"])
     run = train(config, tmp_path / "run", progress=False)
     if os.environ.get("PHIRL_WRITE_GOLDEN") == "1":
