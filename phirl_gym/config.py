@@ -54,13 +54,13 @@ class TrainerConfig:
     """``w`` of the policy reward ``f_neg_level = log σ(g) + γĥ' − ĥ + w·ĥ'`` (``RunConfig.reward``): how
     much the potential's level, the progress reached, pays per step; stored with the net. The potential is
     fitted to ``potential_scale · progress_scale · progress / 100``, so its level grows with both scales
-    (docs/method.md, section 2)."""
+    (docs/method.md, "Reward net")."""
     level_from: float = 0.8
     """Where the policy reward ``f_neg_top`` starts paying the level, in [0, 1): the fraction of the way
     from the mean potential of the demos' first states to that of the successful demos' last states,
     under the current ``h`` (no labels: AIRL's nets get it too). ``f_neg_top`` pays
     ``level_weight·max(ĥ' − t, 0)`` instead of ``level_weight·ĥ'``: staying near success, not hovering at
-    intermediate progress (docs/method.md, section 2)."""
+    intermediate progress (docs/method.md, "Reward net")."""
     seed: int = 0
     """Seed of the weight initialisation and of the trainer's minibatch / demo sampling."""
     normalize_obs: bool = True
@@ -78,7 +78,7 @@ class TrainerConfig:
     potential_decay: float = 0.0
     """L2 weight decay of the potential ``h`` in the shaping steps only (added to its gradient there, on
     top of ``weight_decay``): fitted to a few annotated demos, ``h`` otherwise overfits their labels the
-    longer it is shaped (docs/experiments.md, section 26)."""
+    longer it is shaped (see docs/experiments/potential.md)."""
     disc_trains_potential: bool = True
     """Whether the discriminator's gradient reaches the potential ``h``. False: ``h`` is trained by the
     progress shaping alone (eq. 7 and any target-``f`` term), so ``f = g + γh' − h`` is AIRL's ``g`` plus
@@ -105,7 +105,7 @@ class TrainerConfig:
     w_r: float = 0.0
     """Weight of eq. 5, positive progress -> positive reward. 0 (the default) switches it off: fitted to
     segment returns of ``g``, eq. 5 and 6 make ``g`` follow progress *rate* and cost stability
-    (docs/experiments.md); :meth:`paper` turns them on."""
+    (docs/experiments/shaping_losses.md); :meth:`paper` turns them on."""
     w_rr: float = 0.0
     """Weight of eq. 6, more progress -> more reward (segment pairs of one demo); off by default, as eq. 5."""
     w_phi: float = 1.0
@@ -117,7 +117,7 @@ class TrainerConfig:
     potential_scale: float = 1.0
     """tau: eq. 7 compares ``(h_j − h_i) / tau`` with kappa's targets, so ``h`` is fitted to ``tau * kappa *
     progress / 100`` (plus a constant) with the targets' sharpness unchanged: a larger potential in the
-    policy reward, where a larger kappa would also saturate eq. 7 (docs/method.md, section 4)."""
+    policy reward, where a larger kappa would also saturate eq. 7 (docs/method.md, "Progress shaping")."""
     success_threshold: float = 90.0
     """A demo whose final progress is at least this counts as successful in eq. 8."""
     rank_margin: float = 0.0

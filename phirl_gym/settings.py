@@ -23,8 +23,8 @@ from phirl_gym.presets import preset, presets
 from phirl_gym.wrappers import ENV_REWARD, REWARD_KINDS
 
 #: Adam steps of the BC baseline (``method = "bc"``) when ``bc_steps`` does not say: on Lift PH the fit's
-#: mean squared error was 0.015, 0.017, 0.012 and 0.010 after 2000-8000 steps (docs/experiments.md,
-#: section 29).
+#: mean squared error was 0.015, 0.017, 0.012 and 0.010 after 2000-8000 steps, flat by then (see
+#: docs/experiments/lift_clone.md).
 BC_STEPS = 10_000
 #: The demo use only SAC takes, switched off: what PPO resolves these fields' env defaults to.
 _NO_DEMO_USE: dict[str, Any] = {"bc_steps": 0, "bc_weight": 0.0, "demo_batch_fraction": 0.0, "bc_keep": 1.0}
@@ -197,7 +197,7 @@ class RunConfig:
     ``level_weight·h(s')`` (a trainer setting), which pays staying at a high potential in episodes that run
     the whole horizon; or ``f_neg_top``: the level paid only above a threshold near success (trainer
     setting ``level_from``), so that hovering at intermediate progress earns none (docs/method.md,
-    section 2); or ``env``, the env's own reward (method ``dense``, and only it). Default: the env's
+    "Reward net"); or ``env``, the env's own reward (method ``dense``, and only it). Default: the env's
     (``f_neg_top`` on both); method ``dense`` always ``env``, whatever is set, so that one grid can set
     the reward of every other method."""
     checkpoint_every: int = 10_000
@@ -234,9 +234,10 @@ class RunConfig:
     terminate_on_success: bool | None = None
     """End training episodes at the first success, as the demonstrations end (their last transition is
     then terminal too, so ``f`` there is ``g − h``). Evaluations always run whole episodes. The env's
-    success signal then tells the policy where the task ends, which a constant reward can exploit
-    (docs/experiments.md, section 5). Default: no on both envs (Lift's whole-horizon episodes taught its
-    policy to hold the cube, section 32). Method ``dense`` never ends at success, whatever is set: its
+    success signal then tells the policy where the task ends, which a constant reward can exploit (a
+    constant −1 solves PointLift so; docs/experiments/termination.md). Default: no on both envs (Lift's
+    whole-horizon episodes taught its policy to hold the cube, which robosuite's dense reward pays;
+    docs/experiments/lift_whole_horizon.md). Method ``dense`` never ends at success, whatever is set: its
     positive dense reward would make ending the episode a loss."""
     shape_warmup: int | None = None
     """PHIRL: shaping steps on the annotated demos before training starts (their states first set the

@@ -87,7 +87,8 @@ def test_phirl_defaults_learn_pointlift_from_25_demos(pointlift_data, tmp_path, 
     assert rates["phirl"] >= 0.9
     curve = np.genfromtxt(tmp_path / "phirl" / "eval_curve.csv", delimiter=",", names=True)
     last_third = curve["success_rate"][curve["timesteps"] >= 20_000]
-    # a single evaluation of 20 episodes may dip to 0.75 (docs/experiments.md, section 27); a collapse may not
+    # a run that holds may dip to 0.75 at one evaluation of 20 episodes (docs/experiments/level_reward.md);
+    # a collapse may not
     assert last_third.mean() >= 0.9 and last_third.min() >= 0.5, f"PHIRL's policy collapsed: {last_third}"
 
 

@@ -29,9 +29,9 @@ NOT_COMPARED = {"dataset", "annotations"}
 PROBES = sorted(p for p in RESULTS.iterdir() if p.is_dir() and p.name != "benchmark")
 PROBE_GRIDS = sorted(g.parent for probe in PROBES for g in probe.rglob("grid.toml"))
 #: Probe grids without a report of their own: the Lift probes, described by ``lift_probes/README.md``,
-#: and a PointLift probe whose last seeds were stopped before a report (docs/experiments.md, section 21).
+#: and a PointLift probe whose last seeds were stopped before a report (docs/experiments/whole_horizon.md).
 NO_REPORT = {f"lift_probes/l{i}" for i in range(1, 19)} | {"pointlift_probes/clip03"}
-#: Probe folders of task-blind controls: summaries only, no grid (docs/experiments.md, sections 5, 13, 18).
+#: Probe folders of task-blind controls, run by experiments/constant_reward.py, not a sweep: summaries only.
 SUMMARIES_ONLY = {"pointlift_control"}
 #: What a probe keeps: grids, reports, summaries and the two tables.
 KEPT_SUFFIXES = {".toml", ".md", ".json", ".csv"}
