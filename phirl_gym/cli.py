@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from phirl_gym.errors import ConfigError, PhirlError
+from phirl_gym.run_files import CONFIG_FILE
 
 if TYPE_CHECKING:
     from phirl_gym.settings import RunConfig
@@ -172,6 +173,8 @@ def run_config(args: argparse.Namespace) -> RunConfig:
     """The run config of parsed ``phirl train`` arguments: ``--config``'s fields, then the flags given.
 
     A given flag replaces the field, except ``--online-demos``, whose pairs are added to ``--config``'s.
+    A run's stored ``config.json`` is read as stored: a field it lacks takes the value that applied before
+    the field existed (:meth:`RunConfig.from_stored`), so the config is the one that run used.
 
     Raises:
         ConfigError: A bad ``--config`` (see :func:`_config_fields`), or no env given anywhere.
@@ -187,13 +190,19 @@ def run_config(args: argparse.Namespace) -> RunConfig:
         fields["online_demos"] = configured + [pair for pair in args.online_demos if pair not in configured]
     if "env" not in fields:  # a missing dataset is refused by RunConfig.validate()
         raise ConfigError('--env: required (give the flag or "env" in --config)')
-    return RunConfig.from_dict(fields)
+    stored = args.config is not None and Path(args.config).name == CONFIG_FILE
+    return RunConfig.from_stored(fields) if stored else RunConfig.from_dict(fields)
 
 
 def _train(args: argparse.Namespace) -> int:
     import phirl_gym.train
 
     config = run_config(args)
+    if args.print_config:  # every value the run would use, its preset applied; nothing is trained
+        config.validate()
+        print(phirl_gym.train.resolve(config).to_json())
+        return 0
+    _check(args.out is not None, "--out", "required (the run directory), unless --print-config")
     run = phirl_gym.train.train(config, args.out, resume=args.resume, progress=not args.no_progress)
     written = sorted(path.name for path in run.iterdir() if path.is_file())
     print(f"wrote {run}: {', '.join(written)}")
@@ -423,7 +432,7 @@ def _add_experiment_parsers(sub: Any) -> None:
 def _add_run_parsers(sub: Any) -> None:
     """``phirl train``, ``phirl evaluate``, ``phirl rollouts`` and ``phirl compare``."""
     train = sub.add_parser("train", help="learn a PHIRL (or AIRL) reward and a policy")
-    train.add_argument("--out", required=True, metavar="runs/NAME", help="run directory")
+    train.add_argument("--out", metavar="runs/NAME", help="run directory (required to train)")
     train.add_argument(
         "--config",
         metavar="FILE.json|JSON",
@@ -431,6 +440,11 @@ def _add_run_parsers(sub: Any) -> None:
     )
     train.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the resolved config (the task's preset applied, every value) as JSON and exit",
+    )
     _add_run_config_flags(train)
     train.set_defaults(handler=_train)
 
