@@ -129,12 +129,13 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(pointlift_data, tmp_pa
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     assert Path(killed / "policy.zip").exists()
-    # every evaluation (1000, ..., 5000), those from before the kill included (wall seconds aside)
+    # every evaluation (0, 1000, ..., 5000), those from before the kill included (wall seconds aside)
     curves = [
         np.genfromtxt(run / "eval_curve.csv", delimiter=",", names=True)
         for run in (killed, tmp_path / "full")
     ]
-    assert curves[0].dtype.names == ("timesteps", "success_rate", "env_reward_mean", "seconds")
-    np.testing.assert_array_equal(curves[0]["timesteps"], [1000, 2000, 3000, 4000, 5000])
-    for column in ("timesteps", "success_rate", "env_reward_mean"):
+    columns = ("timesteps", "success_rate", "success_at_end_rate", "env_reward_mean")
+    assert curves[0].dtype.names == (*columns, "seconds")
+    np.testing.assert_array_equal(curves[0]["timesteps"], [0, 1000, 2000, 3000, 4000, 5000])
+    for column in columns:
         np.testing.assert_array_equal(curves[0][column], curves[1][column], err_msg=column)
