@@ -27,6 +27,7 @@ Example:
 from __future__ import annotations
 
 import abc
+import importlib
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -34,7 +35,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from phirl_gym import _core
+import phirl_gym._core as _core
 from phirl_gym.config import BACKENDS, TrainerConfig
 from phirl_gym.errors import ConfigError
 
@@ -46,6 +47,17 @@ def _backend_of(config: TrainerConfig) -> str:
     if backend not in BACKENDS:
         raise ConfigError(f"TrainerConfig.backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     return backend
+
+
+#: Where the torch backend lives: a backend module imports this one (it implements this interface), not
+#: the other way round, so the class is looked up by name when a torch trainer is first asked for.
+_TORCH_BACKEND = ("phirl_gym.torch_backend", "TorchTrainer")
+
+
+def _torch_trainer() -> Any:
+    """The torch backend's trainer class (importing torch on first use)."""
+    module, name = _TORCH_BACKEND
+    return getattr(importlib.import_module(module), name)
 
 
 class Trainer(abc.ABC):
@@ -69,9 +81,7 @@ class Trainer(abc.ABC):
         """The backend named by ``config.backend``: a Rust ``_core.Trainer`` or a ``TorchTrainer``."""
         config = TrainerConfig() if config is None else config
         if _backend_of(config) == "torch":
-            from phirl_gym.torch_backend import TorchTrainer
-
-            return TorchTrainer(obs_dim, config, obs_keys)
+            return _torch_trainer()(obs_dim, config, obs_keys)
         # Not a subclass of this class, so Python does not call an __init__ after __new__.
         return _core.Trainer(obs_dim, config, obs_keys)
 
@@ -84,9 +94,7 @@ class Trainer(abc.ABC):
         """
         core = _core.Trainer.load(path)
         if _backend_of(core.config) == "torch":
-            from phirl_gym.torch_backend import TorchTrainer
-
-            return TorchTrainer.from_core(core)
+            return _torch_trainer().from_core(core)
         return core
 
     @property

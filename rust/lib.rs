@@ -1,8 +1,9 @@
 //! phirl-core: the math of PHIRL (AIRL discriminator and progress shaping) in Rust.
 //!
 //! Modules go from math to bindings: `nn` (MLP, Adam, normaliser), `reward` (the AIRL shaped reward
-//! net), `airl` (discriminator loss), `shaping` (progress losses), `trainer` (one round of Algorithm 1),
-//! `io` (safetensors), `error`, and `python` (the only module that knows pyo3).
+//! net), `airl` (discriminator loss), `trainer_config` (the trainer's settings), `shaping` (progress
+//! losses), `trainer` (one round of Algorithm 1), `io` (safetensors), `error`, and `python` (the only
+//! module that knows pyo3).
 
 pub mod error;
 
@@ -12,6 +13,7 @@ pub mod nn;
 pub mod reward;
 pub mod shaping;
 pub mod trainer;
+pub mod trainer_config;
 
 #[cfg(feature = "python")]
 mod python;

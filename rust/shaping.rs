@@ -19,7 +19,7 @@ use ndarray::{concatenate, s, Array1, Array2, ArrayView2, Axis};
 use crate::airl::{bce_with_logits, sigmoid};
 use crate::error::Result;
 use crate::reward::{check_finite, NetParams, RewardNet};
-use crate::trainer::{PhiPairs, ShapeForm, ShapeTarget, TrainerConfig};
+use crate::trainer_config::{PhiPairs, ShapeForm, ShapeTarget, TrainerConfig};
 use crate::{shape_err, value_err};
 
 /// An annotated demo, validated once when handed to the core.
