@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.deps-installed
 
-.PHONY: setup build test test-quick lint rust-test demo bench clean worktree
+.PHONY: setup build test test-quick lint rust-test demo bench clean worktree benchmark
 
 # Measured on a fresh setup: 10.3 GiB at peak (pip's downloads beside what it installed), 7 GiB after.
 SETUP_GIB := 10.5
@@ -67,6 +67,17 @@ worktree: setup
 		open('.worktrees/$(NAME)/' + so, 'wb').write(w.read(so))"
 	cd .worktrees/$(NAME) && PYTHONPATH=$(CURDIR)/.worktrees/$(NAME) $(CURDIR)/$(PY) -c \
 		"import phirl_gym; print('worktree ready:', phirl_gym.__file__)"
+
+# `make benchmark GRID=lift_mh/tune COMMIT=<sha>`: results/benchmark/GRID/grid.toml from a worktree at its
+# commit, in the background, into results/benchmark/GRID (the log: .worktrees/<GRID with - for />.log).
+# A rerun resumes: finished cells are kept, the data are drawn again from the grid's seeds if gone.
+benchmark:
+	@test -n "$(GRID)" -a -n "$(COMMIT)" || { echo "usage: make benchmark GRID=<folder> COMMIT=<commit>"; exit 2; }
+	$(MAKE) worktree NAME=$(subst /,-,$(GRID)) COMMIT=$(COMMIT)
+	cd .worktrees/$(subst /,-,$(GRID)) && PYTHONUNBUFFERED=1 PYTHONPATH=$$PWD nohup \
+		$(CURDIR)/$(VENV)/bin/phirl sweep results/benchmark/$(GRID)/grid.toml \
+		--out $(CURDIR)/results/benchmark/$(GRID) > $(CURDIR)/.worktrees/$(subst /,-,$(GRID)).log 2>&1 &
+	@echo "running in the background; follow it with: tail -f .worktrees/$(subst /,-,$(GRID)).log"
 
 clean:
 	rm -rf $(VENV) target
