@@ -340,8 +340,14 @@ class SACPHIRLCallback(PHIRLCallback):
         buffer = self.model.replay_buffer
         if not isinstance(buffer, PHIRLReplayBuffer):
             raise TypeError("SAC with PHIRL needs replay_buffer_class=PHIRLReplayBuffer")
-        buffer.reward_source, buffer.reward_kind = self.policy_reward, self.venv.reward_kind
-        buffer.keep_terminal_potential = self.venv.keep_terminal_potential
+        paid = (self.venv.reward_kind, self.venv.keep_terminal_potential)
+        if (buffer.reward_kind, buffer.keep_terminal_potential) != paid:
+            raise ValueError(
+                f"PHIRLReplayBuffer samples reward {buffer.reward_kind!r} (keep_terminal_potential "
+                f"{buffer.keep_terminal_potential}) but the env pays {paid[0]!r} ({paid[1]}): pass "
+                f"replay_buffer_kwargs={{'reward_kind': {paid[0]!r}, 'keep_terminal_potential': {paid[1]}}}"
+            )
+        buffer.reward_source = self.policy_reward
 
     def _on_step(self) -> bool:
         due = self.num_timesteps - self._last_round_step >= self.update_every

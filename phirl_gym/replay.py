@@ -11,7 +11,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from phirl_gym.expert import ExpertData
-from phirl_gym.wrappers import ENV_REWARD, RewardSource, learned_reward
+from phirl_gym.wrappers import ENV_REWARD, RewardKind, RewardSource, learned_reward
 
 
 class PHIRLReplayBuffer(ReplayBuffer):
@@ -20,18 +20,28 @@ class PHIRLReplayBuffer(ReplayBuffer):
     Under the env's own reward (``reward_kind`` ``"env"``, ``method = "dense"``) the stored rewards are
     returned, the demos' being the dataset's.
 
-    ``demo_fraction`` (through SAC's ``replay_buffer_kwargs``) is the share of every batch drawn from the
-    demonstrations. :class:`~phirl_gym.callbacks.SACPHIRLCallback` sets :attr:`reward_source` (the
-    trainer) when training starts; until then the stored rewards are returned. :meth:`add_expert` writes
-    demonstration transitions at the start of the buffer (as in DAC); the buffer then knows which rows
-    are policy samples (:meth:`recent_policy_transitions`).
+    ``demo_fraction``, ``reward_kind`` and ``keep_terminal_potential`` arrive through SAC's
+    ``replay_buffer_kwargs``: the share of every batch drawn from the demonstrations, and the reward the
+    env's wrapper pays (the callback refuses a buffer whose reward differs from the wrapper's).
+    :class:`~phirl_gym.callbacks.SACPHIRLCallback` sets :attr:`reward_source` (the trainer) when training
+    starts; until then the stored rewards are returned. :meth:`add_expert` writes demonstration
+    transitions at the start of the buffer (as in DAC); the buffer then knows which rows are policy
+    samples (:meth:`recent_policy_transitions`).
     """
 
-    def __init__(self, *args: Any, demo_fraction: float = 0.0, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        demo_fraction: float = 0.0,
+        reward_kind: RewardKind = "f",
+        keep_terminal_potential: bool = False,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*args, **kwargs)
         self.reward_source: RewardSource | None = None
-        self.reward_kind = "f"
-        self.keep_terminal_potential = False
+        self.reward_kind = reward_kind
+        """The reward kind sampled batches get: the one the env's :class:`PHIRLVecReward` pays."""
+        self.keep_terminal_potential = keep_terminal_potential
         """Compute ``f`` as if no transition were terminal (``RunConfig.keep_terminal_potential``)."""
         self.expert_rows = 0
         """Rows at the start of the buffer that hold demonstrations (until it wraps)."""

@@ -113,7 +113,11 @@ def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
             env,
             seed=config.seed,
             replay_buffer_class=PHIRLReplayBuffer,
-            replay_buffer_kwargs={"demo_fraction": config.demo_batch_fraction},
+            replay_buffer_kwargs={
+                "demo_fraction": config.demo_batch_fraction,
+                "reward_kind": config.reward,
+                "keep_terminal_potential": config.keep_terminal_potential,
+            },
             train_freq=train_freq,
             gradient_steps=gradient_steps,
             actor_hold=config.critic_warmup_steps,

@@ -193,3 +193,21 @@ def test_a_rate_of_one_trains_the_policy_on_the_trainers_own_reward():
     assert SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100).policy_reward is trainer
     with pytest.raises(ValueError, match="reward_rate"):
         SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100, reward_rate=0.0)
+
+
+def test_a_buffer_sampling_another_reward_than_the_env_pays_is_refused_by_name():
+    env, trainer, expert = lift_setup()
+    env = PHIRLVecReward(env.venv, trainer, reward="g")
+    callback = SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100)
+    with pytest.raises(ValueError, match=r"replay_buffer_kwargs=.*'reward_kind': 'g'"):
+        small_sac(env).learn(10, callback=callback)
+    model = SAC(
+        "MlpPolicy",
+        env,
+        replay_buffer_class=PHIRLReplayBuffer,
+        replay_buffer_kwargs={"reward_kind": "g"},
+        learning_starts=5,
+        policy_kwargs={"net_arch": [8]},
+    )
+    model.learn(10, callback=SACPHIRLCallback(trainer, expert, update_every=50, policy_window=100))
+    assert model.replay_buffer.reward_source is not None
