@@ -417,3 +417,41 @@ def test_gail_learns_a_reward_of_states_and_actions_that_pays_the_demos_actions(
     assert env.reward_kind == "gail" and reward >= 0
     with pytest.raises(Exception, match="no actions were given"):
         learned_reward(net, "gail", demos.obs, demos.next_obs, demos.terminated)
+
+
+def _winner_grids(tmp_path, variant, tuning):
+    (tmp_path / "tune.toml").write_text(_toml(TUNE))
+    if tuning is not None:
+        (tmp_path / "report.json").write_text(json.dumps({"tuning": tuning}))
+    (tmp_path / "test.toml").write_text(_toml({**TEST, "variants": {"airl_tuned": variant}}))
+    return tmp_path / "test.toml"
+
+
+WON = {"mh/airl": {"winner": "top", "winner_fields": {"reward": "f_neg_top"}}}
+
+
+@pytest.mark.parametrize(
+    ("variant", "tuning", "needle"),
+    [
+        ({"methods": ["airl"], "winner": "mh/airl", "reward": "f_neg_top", "bc_demos": "all"}, WON, None),
+        ({"methods": ["airl"], "winner": "mh/airl"}, WON, "airl_tuned.reward: the winner 'top' of mh/airl"),
+        ({"methods": ["airl"], "winner": "mh/airl", "reward": "f"}, WON, "sets 'f_neg_top', the variant 'f'"),
+        ({"methods": ["phirl"], "winner": "mh/airl", "reward": "f_neg_top"}, WON, "must be \\['airl'\\]"),
+        ({"methods": ["airl"], "winner": "mh/airl", "reward": "f_neg_top"}, None, "report.json is unread"),
+        (
+            {"methods": ["airl"], "winner": "mh/airl", "reward": "f_neg_top"},
+            {"mh/airl": {"winner": None, "winner_fields": None}},
+            "names no winner for 'mh/airl'",
+        ),
+    ],
+)
+def test_a_test_variant_repeats_its_tuning_winner_field_for_field(tmp_path, variant, tuning, needle):
+    path = _winner_grids(tmp_path, variant, tuning)
+    if needle is None:
+        grid = load_grid(path)
+        cell = next(c for c in grid.cells() if c.variant == "airl_tuned")
+        assert grid.overrides(cell) == {"reward": "f_neg_top", "bc_demos": "all"}  # "winner" is no field
+        return
+    with pytest.raises(ConfigError, match=needle) as err:
+        load_grid(path)
+    assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)

@@ -50,7 +50,15 @@ states how the winner is chosen::
 A grid with ``phase = "test"`` runs the winners on test seeds. It names its tuning grid (``tune``), whose
 seeds, data draws, held-out set and evaluation starts it must not share; ``phirl sweep`` runs it only
 from a clean git checkout in which the grid file is committed, records that commit, and the report
-refuses every cell whose config is not the grid's or that ran at another commit.
+refuses every cell whose config is not the grid's or that ran at another commit. A test variant that
+repeats a tuning winner says so, and writes the winner's fields out; the grid is refused unless they are
+the winner's in the tuning grid's ``report.json``::
+
+    [variants.airl_tuned]
+    methods = ["airl"]
+    winner = "mh/airl"           # the tuning report's winner of dataset mh, method airl
+    reward = "f_neg"             # ... every field of its configuration, with its value
+    terminate_on_success = true
 """
 
 from __future__ import annotations
@@ -74,6 +82,10 @@ else:  # pragma: no cover - Python 3.10
 
 #: Fields of a cell's run that the grid owns (a [config] or variant setting them is refused).
 _GRID_OWNED = ("env", "dataset", "annotations", "method", "seed", "timesteps")
+#: Keys of a ``[variants.NAME]`` table that are not RunConfig fields: the methods it runs, and (in a test
+#: grid) the tuning winner whose configuration it repeats (:func:`check_winners`).
+_VARIANT_KEYS = ("methods", "winner")
+_MISSING = object()
 #: Under a sweep's ``<out>/data``: every dataset's files, by :meth:`Grid.files_key`.
 FILES_FILE = "files.json"
 #: Data seed offset of a held-out set whose seed the grid does not give.
@@ -176,7 +188,7 @@ class Grid:
         """The RunConfig fields a cell's variant or search configuration sets over ``[config]``."""
         if self.search:
             return dict(self.search[cell.method][cell.variant])
-        return {k: v for k, v in (self.variants or {"": {}})[cell.variant].items() if k != "methods"}
+        return {k: v for k, v in (self.variants or {"": {}})[cell.variant].items() if k not in _VARIANT_KEYS}
 
     def files_key(self, cell: Cell) -> str:
         """The key of a cell's data files under ``<out>/data``: its dataset's, per seed if drawn so."""
@@ -271,7 +283,8 @@ def _check(grid: Grid) -> None:
     if grid.timesteps < 1 or grid.episodes < 1:
         raise ConfigError("timesteps and episodes must be >= 1")
     variants = [
-        (f"variants.{k}", {f: x for f, x in v.items() if f != "methods"}) for k, v in grid.variants.items()
+        (f"variants.{k}", {f: x for f, x in v.items() if f not in _VARIANT_KEYS})
+        for k, v in grid.variants.items()
     ]
     known = choices()["method"]
     for name, fields in grid.variants.items():
@@ -370,9 +383,45 @@ def load_grid(path: str | Path, overrides: Mapping[str, Any] | None = None) -> G
         tune = load_grid(tune_path)
         try:
             check_apart(grid, tune, str(grid.tune))
+            check_winners(grid, tune_path.parent / "report.json")
         except ConfigError as err:
             raise ConfigError(f"{path}: {err}") from None
     return grid
+
+
+def check_winners(test: Grid, report: Path) -> None:
+    """Refuse a test variant whose fields are not the tuning winner it names (``winner = "mh/airl"``).
+
+    The variant must write out every field of that winner's configuration, with the winner's value, and
+    run only the winner's method; it may set more (a clone for the clone x reward square, say).
+
+    Raises:
+        ConfigError: The tuning report is missing or names no winner for it yet, or a field differs.
+    """
+    named = {name: v["winner"] for name, v in test.variants.items() if "winner" in v}
+    if not named:
+        return
+    try:
+        tuning = json.loads(report.read_text()).get("tuning", {})
+    except (OSError, ValueError) as err:
+        raise ConfigError(
+            f"variants: winners are named, but the tuning report {report} is unreadable ({err})"
+        ) from None
+    for name, key in named.items():
+        where, won = f"variants.{name}.winner", tuning.get(key) if isinstance(key, str) else None
+        if won is None or won.get("winner_fields") is None:
+            raise ConfigError(
+                f"{where}: {report} names no winner for {key!r} (finished tunes: {sorted(tuning)})"
+            )
+        method = key.split("/")[-1]
+        if test.variants[name].get("methods") != [method]:
+            raise ConfigError(f"variants.{name}.methods: must be [{method!r}], the winner's method")
+        for field_name, value in won["winner_fields"].items():
+            if test.variants[name].get(field_name, _MISSING) != value:
+                raise ConfigError(
+                    f"variants.{name}.{field_name}: the winner {won['winner']!r} of {key} sets {value!r}, "
+                    f"the variant {test.variants[name].get(field_name, 'nothing')!r}"
+                )
 
 
 __all__ = [
@@ -382,6 +431,7 @@ __all__ = [
     "DatasetSpec",
     "Grid",
     "check_apart",
+    "check_winners",
     "grid_from_dict",
     "load_grid",
 ]
