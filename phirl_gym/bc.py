@@ -91,9 +91,9 @@ class BCTerm:
 
     :meth:`add_gradient` backpropagates the BC loss of a fresh demo batch; :class:`~phirl_gym.sac.DemoSAC`
     calls it just before its actor's optimiser steps, when SAC's actor loss has just been backpropagated
-    into the same gradients. With
-    ``q_filter`` a demo's error counts only where ``Q(s, a_demo) > Q(s, π(s))``; the loss stays a mean over
-    the whole batch, so ``weight`` means the same with and without the filter.
+    into the same gradients. With ``q_filter`` a demo's error counts only where
+    ``Q(s, a_demo) > Q(s, π(s))``; the loss stays a mean over the whole batch, so ``weight`` means the
+    same with and without the filter.
     """
 
     def __init__(
