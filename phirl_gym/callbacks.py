@@ -31,10 +31,10 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from phirl_gym._core import RewardNet, Transitions
 from phirl_gym.expert import ExpertData
 from phirl_gym.replay import PHIRLReplayBuffer
+from phirl_gym.reward_kinds import ENV_REWARD
 from phirl_gym.settings import LOG_PI_MODES
 from phirl_gym.trainer import Trainer
 from phirl_gym.wrappers import (
-    ENV_REWARD,
     PHIRLVecReward,
     RewardSource,
     StepRecord,

@@ -11,7 +11,8 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from phirl_gym.expert import ExpertData
-from phirl_gym.wrappers import ENV_REWARD, RewardKind, RewardSource, learned_reward
+from phirl_gym.reward_kinds import ENV_REWARD, RewardKind
+from phirl_gym.wrappers import RewardSource, learned_reward
 
 
 class PHIRLReplayBuffer(ReplayBuffer):

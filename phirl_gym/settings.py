@@ -20,7 +20,7 @@ from phirl_gym._typecheck import check_types
 from phirl_gym.config import TrainerConfig
 from phirl_gym.errors import ConfigError
 from phirl_gym.presets import preset, presets
-from phirl_gym.wrappers import ENV_REWARD, REWARD_KINDS
+from phirl_gym.reward_kinds import ENV_REWARD, REWARD_KINDS
 
 #: Adam steps of the BC baseline (``method = "bc"``) when ``bc_steps`` does not say: on Lift PH the fit's
 #: mean squared error was 0.015, 0.017, 0.012 and 0.010 after 2000-8000 steps, flat by then (see

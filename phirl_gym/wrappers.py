@@ -23,19 +23,13 @@ import numpy as np
 from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from phirl_gym._core import REWARD_KINDS as REWARD_KINDS_IN_CORE
 from phirl_gym._core import RewardNet
 from phirl_gym.errors import ConfigError, ShapeError
+from phirl_gym.reward_kinds import ENV_REWARD, REWARD_KINDS, RewardKind
 from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config, run_choice
 from phirl_gym.trainer import Trainer
 
-#: A reward a policy is trained on (``RunConfig.reward``), one of :data:`REWARD_KINDS`.
-RewardKind = str
-#: The reward kinds the core computes (``RewardNet.policy_reward``).
-REWARD_KINDS: tuple[RewardKind, ...] = tuple(REWARD_KINDS_IN_CORE)
 RewardSource = RewardNet | Trainer
-#: The env's own reward, passed through (``method = "dense"``: SAC on robosuite's dense reward).
-ENV_REWARD: RewardKind = "env"
 
 
 #: The last obs key of a reward net that reads the action too (GAIL's discriminator ``D(s, a)``): it reads
