@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import io
-import json
 import os
 import time
 from collections.abc import Callable
@@ -27,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -35,29 +33,28 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from phirl_gym import Trainer, bc
-from phirl_gym._core import AnnotatedDemo
-from phirl_gym.callbacks import PHIRLCallback, PPOPHIRLCallback, SACPHIRLCallback
+from phirl_gym import bc
+from phirl_gym.algorithm import PHIRL, cloned_demos
+from phirl_gym.callbacks import PHIRLCallback
 from phirl_gym.checkpoints import Checkpoint, Stateful, has_checkpoint, load_checkpoint
 from phirl_gym.data import write_atomic
-from phirl_gym.errors import ConfigError, DatasetError
+from phirl_gym.errors import ConfigError
 from phirl_gym.evaluate import evaluate_policy, save_actor
-from phirl_gym.expert import Demonstrations, ExpertData, load_demonstrations
+from phirl_gym.expert import load_demonstrations
 from phirl_gym.overlap import TrainWhileStepping
 from phirl_gym.periodic import (
     EVAL_SEED_OFFSET,
     CheckpointCallback,
     EvalCurveCallback,
-    OnlineAnnotationCallback,
     make_eval_env,
     write_csv,
 )
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
-from phirl_gym.run_files import ACTOR_FILE, BC_DEMOS_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
+from phirl_gym.run_files import ACTOR_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.sac import DemoSAC
 from phirl_gym.settings import ENV_REWARD_METHODS, RunConfig
-from phirl_gym.wrappers import ACTION_KEY, EndAtSuccess, PHIRLVecReward, reward_inputs
+from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
 
 
 @dataclass
@@ -126,21 +123,6 @@ def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
     return PPO("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
 
 
-def make_phirl_callback(config: RunConfig, trainer: Any, expert: ExpertData) -> PHIRLCallback:
-    """The PHIRL callback of the run's algorithm."""
-    shared = {
-        "log_pi": config.disc_log_pi,
-        "log_pi_floor": config.disc_log_pi_floor,
-        "seed": config.seed,
-        "reward_rate": config.policy_reward_rate,
-    }
-    if config.algo == "sac":
-        return SACPHIRLCallback(
-            trainer, expert, update_every=config.update_every, policy_window=config.policy_window, **shared
-        )
-    return PPOPHIRLCallback(trainer, expert, normalize_reward=config.normalize_reward, **shared)
-
-
 def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> tuple[RunConfig, bool]:
     """Write ``config.json`` for a new run; for a resume, check the stored config equals ``config``.
 
@@ -170,182 +152,27 @@ def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> tuple[RunCo
     return dataclasses.replace(stored, online_demos=stored.online_demos + added), bool(added)
 
 
-def _online_demos(config: RunConfig, demos: Demonstrations, **load: Any) -> list[AnnotatedDemo]:
-    """The annotated demos of the run's labelled rollouts (``online_demos``), read like its demos.
-
-    Raises:
-        DatasetError: A rollout file is unreadable, lacks one of the run's obs keys, or its observations
-            are not as wide as the run's demos' (naming the file).
-        AnnotationError: Its annotations are unreadable or do not fit it.
-    """
-    annotated: list[AnnotatedDemo] = []
-    for dataset, labels in config.online_demos:
-        rollouts = load_demonstrations(config.env_id, dataset, labels, **load)
-        if rollouts.obs_dim != demos.obs_dim:
-            raise DatasetError(
-                f"{dataset}: obs: {rollouts.obs_dim} values per step over {', '.join(rollouts.obs_keys)}; "
-                f"the run's demos have {demos.obs_dim}"
-            )
-        annotated.extend(rollouts.annotated)
-    return annotated
-
-
-def _check_recorded_rewards(demos: Demonstrations) -> None:
-    """Method dense puts the demos' recorded rewards beside the env's: they must be the same reward.
-
-    Raises:
-        DatasetError: The dataset was recorded with robosuite's sparse reward (robomimic's own files).
-    """
-    kwargs = demos.dataset.env_args.get("env_kwargs", {})
-    if kwargs.get("reward_shaping") is False:
-        raise DatasetError(
-            f"{demos.dataset.path}: env_args.env_kwargs.reward_shaping is false: its rewards are robosuite's "
-            "sparse one, not the dense reward method dense trains on"
-        )
-
-
-def _success_rewards(demos: Demonstrations) -> np.ndarray:
-    """The demos' recorded rewards as the sparse success reward, ``reward_scale`` where the task is done.
-
-    Both envs pay ``reward_scale`` at success and at most ``1.25 / 2.25`` of it otherwise, shaped or not,
-    so a recorded reward of ``reward_scale`` marks the steps that were a success.
-    """
-    scale = float(demos.dataset.env_args.get("env_kwargs", {}).get("reward_scale", 1.0))
-    rewards = np.asarray(demos.expert.rewards, np.float32)
-    return np.where(rewards >= scale * (1 - 1e-4), scale, 0.0).astype(np.float32)
-
-
-def _new_trainer(config: RunConfig, demos: Demonstrations) -> Trainer:
-    """The run's fresh trainer: its net reads the states, or for GAIL each state followed by the action."""
-    expert, keys = demos.expert, list(demos.obs_keys)
-    if config.method != "gail":
-        trainer = Trainer(demos.obs_dim, config.trainer_config(), keys)
-        trainer.set_demo_range(np.concatenate([expert.obs, expert.next_obs]))
-        return trainer
-    trainer = Trainer(demos.obs_dim + expert.actions.shape[1], config.trainer_config(), [*keys, ACTION_KEY])
-    inputs = [reward_inputs(trainer, x, expert.actions) for x in (expert.obs, expert.next_obs)]
-    trainer.set_demo_range(np.concatenate(inputs))
-    return trainer
-
-
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
-    """Trainer, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
-    annotations = config.annotations if config.method == "phirl" else None
-    load = {
-        "terminal_at_success": config.terminate_on_success and not config.keep_terminal_potential,
-        "hold_until": config.horizon if config.hold_success else 0,
-    }
-    demos = load_demonstrations(config.env_id, config.dataset, annotations, config.filter_key, **load)
-    online = _online_demos(config, demos, **load)
-    if config.method == "dense":
-        _check_recorded_rewards(demos)
-    if config.method == "sparse":
-        demos.expert.rewards = _success_rewards(demos)
-    trainer = _new_trainer(config, demos) if checkpoint is None else Trainer.load(checkpoint.trainer_path)
-    if config.reward == "f_neg_top":
-        trainer.set_level_anchors(*demos.level_anchors())
-    trainer.add_annotated_demos(demos.annotated)
-    if online:
-        trainer.add_annotated_demos(online, online=True)
-    if checkpoint is None and config.shape_warmup > 0 and config.method == "phirl":  # others: for a ranking
-        trainer.warm_up(config.shape_warmup)
-    cloned = _cloned_demos(config, run_dir, demos, trainer, checkpoint is None, load)
-    keep = config.keep_terminal_potential
+    """The reward side, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
+    phirl = PHIRL.build(config, run_dir, None if checkpoint is None else checkpoint.trainer_path)
     overlap = TrainWhileStepping(make_env(config)) if config.overlap_updates else None
-    venv = make_env(config) if overlap is None else overlap
-    env = PHIRLVecReward(venv, trainer, reward=config.reward, keep_terminal_potential=keep)
-    phirl = make_phirl_callback(config, trainer, demos.expert)
+    env = phirl.reward_env(make_env(config) if overlap is None else overlap)
+    rounds = phirl.rounds()
     evals = EvalCurveCallback(
-        config, run_dir, on_eval=lambda: write_csv(run_dir / "metrics.csv", phirl.history)
+        config, run_dir, on_eval=lambda: write_csv(run_dir / "metrics.csv", rounds.history)
     )
-    stateful: dict[str, Stateful] = {"phirl": phirl, "eval": evals}
-    if config.method == "phirl" and config.online_every > 0:
-        stateful["online"] = OnlineAnnotationCallback(config, trainer)
+    stateful: dict[str, Stateful] = {"phirl": rounds, "eval": evals}
+    if (online := phirl.online_step()) is not None:
+        stateful["online"] = online
     if checkpoint is None:
         model = make_model(config, env)
-        if config.algo == "sac" and config.expert_in_replay:
-            model.replay_buffer.add_expert(demos.expert)
-        if config.bc_steps > 0:
-            bc.clone(model, cloned, config.bc_steps, seed=config.seed)  # type: ignore[arg-type]
     else:
         model = checkpoint.load_model(DemoSAC if config.algo == "sac" else PPO, env)
-    if isinstance(model, DemoSAC) and config.bc_weight > 0:
-        term = bc.BCTerm(model, cloned, config.bc_weight, config.bc_q_filter, seed=config.seed)
-        model.use_bc_term(term)
+    if (term := phirl.prepare(model, fresh=checkpoint is None)) is not None:
         stateful["bc"] = term
     if checkpoint is not None:
         checkpoint.restore(model, env, stateful)
-    return Run(config, trainer, env, model, phirl, evals, stateful)
-
-
-def _cloned_demos(
-    config: RunConfig,
-    run_dir: Path,
-    demos: Demonstrations,
-    trainer: Trainer | None,
-    fresh: bool,
-    load: dict[str, Any],
-) -> ExpertData:
-    """The transitions BC clones and keeps: every demo's, or those ``bc_demos`` chooses.
-
-    A fresh run chooses them (a ranked clone with PHIRL's warmed-up reward: the run's own ``trainer``
-    for PHIRL, one warmed up for it alone otherwise) and writes the choice to ``bc_demos.json``; a
-    resumed one reads it back from there, since its trainer has moved on since.
-    """
-    if config.bc_demos == "all":
-        return demos.expert
-    path = run_dir / BC_DEMOS_FILE
-    if fresh:
-        ranking = _demo_ranking(config, demos, trainer)
-        count = len(ranking)
-        if config.bc_demos != "successful":  # a share of every demo, from the top of the ranking
-            count = min(count, max(1, round(config.bc_keep * len(demos.dataset.demos))))
-        kept = [name for name, _ in ranking[:count]]
-        scores = [{"demo": name, "score": score} for name, score in ranking]
-        record = {"bc_demos": config.bc_demos, "kept": kept, "ranking": scores}
-        write_atomic(path, json.dumps(record, indent=2))
-    else:
-        kept = _read_kept(path, demos)
-    names = set(kept)
-    subset = dataclasses.replace(demos.dataset, demos=[d for d in demos.dataset.demos if d.name in names])
-    return ExpertData.from_dataset(subset, demos.obs_keys, **load)
-
-
-def _demo_ranking(
-    config: RunConfig, demos: Demonstrations, trainer: Trainer | None
-) -> list[tuple[str, float]]:
-    """The demos ``bc_demos`` may clone, best first, with their scores (progress per step, or length)."""
-    if config.bc_demos in ("successful", "shortest"):
-        return bc.successful_demos(demos.dataset, shortest_first=config.bc_demos == "shortest")
-    if config.method != "phirl" or trainer is None:
-        trainer = _ranking_trainer(config)
-    return bc.rank_demos(demos, trainer)
-
-
-def _ranking_trainer(config: RunConfig) -> Trainer:
-    """A PHIRL reward warmed up on the annotated demos only to rank them: a ranked clone for any method."""
-    demos = load_demonstrations(config.env_id, config.dataset, config.annotations, config.filter_key)
-    trainer = Trainer(demos.obs_dim, config.ranking_trainer_config(), demos.obs_keys)
-    trainer.add_annotated_demos(demos.annotated)
-    trainer.warm_up(config.shape_warmup)
-    return trainer
-
-
-def _read_kept(path: Path, demos: Demonstrations) -> list[str]:
-    """The ``kept`` demo names of a run's ``bc_demos.json``, each a demo of the run's dataset.
-
-    Raises:
-        ConfigError: The file is missing or unreadable, or ``kept`` is not a non-empty list of its demos.
-    """
-    try:
-        kept = json.loads(path.read_text()).get("kept")
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError) as err:
-        message = f"{path}: unreadable, so the resumed run cannot tell which demos to clone ({err})"
-        raise ConfigError(message) from None
-    known = set(demos.dataset.names)
-    if not isinstance(kept, list) or not kept or not all(isinstance(n, str) and n in known for n in kept):
-        raise ConfigError(f"{path}: kept must be a non-empty list of demo names of {demos.dataset.path}")
-    return kept
+    return Run(config, phirl.trainer, env, model, rounds, evals, stateful)
 
 
 def _learn(
@@ -389,7 +216,7 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
     the seed would keep, ranked by the same warmed-up reward.
     """
     demos = load_demonstrations(config.env_id, config.dataset, None, config.filter_key)
-    cloned = _cloned_demos(config, run_dir, demos, None, fresh=True, load={})
+    cloned = cloned_demos(config, run_dir, demos, None, fresh=True, load={})
     env = make_eval_env(config)
     model = SAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
     start = time.perf_counter()
