@@ -19,6 +19,8 @@ folder of ``PHIRL_PRESETS`` may add tasks, not replace the built-in ones.
 
 from __future__ import annotations
 
+import copy
+import functools
 import os
 import sys
 from dataclasses import dataclass, field
@@ -101,20 +103,28 @@ def _merged(name: str, files: dict[str, Path], seen: tuple[str, ...] = ()) -> di
 def presets() -> dict[str, Preset]:
     """Every task's preset, by name: the built-in ones and those of the folders ``PHIRL_PRESETS`` lists.
 
+    Files are read once and again only when one changes (a run resolves its preset several times).
+
     Raises:
         ConfigError: A preset file is unreadable, names an unknown field or base, or lacks ``env_id``.
     """
     files = _files()
+    stamps = tuple((name, path, path.stat().st_mtime_ns) for name, path in files.items())
+    return copy.deepcopy(_read_presets(stamps))  # callers may change what they get
+
+
+@functools.lru_cache(maxsize=8)
+def _read_presets(files: tuple[tuple[str, Path, int], ...]) -> dict[str, Preset]:
+    paths = {name: path for name, path, _ in files}
     out = {}
-    for name, path in files.items():
+    for name, path in paths.items():
         if name.startswith("_"):
             continue
-        data = _merged(name, files)
+        data = _merged(name, paths)
         if not isinstance(data.get("env_id"), str):
             raise ConfigError(f"{path}: env_id: a gymnasium env id is required")
-        out[name] = Preset(
-            name, data["env_id"], data.get("run", {}), data.get("trainer", {}), data.get("algo", {})
-        )
+        tables = {table: data.get(table, {}) for table in _TABLES}
+        out[name] = Preset(name, data["env_id"], **tables)
     return out
 
 
