@@ -19,7 +19,6 @@ Usage: python benches/bench_lift.py [--json] [--steps N] [--warmup N] [--repeats
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import statistics
 import tempfile
@@ -78,8 +77,8 @@ def phirl_run(config: RunConfig, out: Path, warmup: int) -> tuple[float, float]:
 def sac_run(config: RunConfig, warmup: int) -> float:
     """Steps per second of SB3's SAC on robosuite's reward with the same envs and schedule."""
     config = resolve(config)
-    torch.set_num_threads(config.torch_threads)
-    venv = TrainWhileStepping(make_env(config)) if config.overlap_updates else make_env(config)
+    torch.set_num_threads(config.loop.torch_threads)
+    venv = TrainWhileStepping(make_env(config)) if config.loop.overlap_updates else make_env(config)
     train_freq, gradient_steps = config.sac_schedule()
     # SB3's SAC with nothing added but the same overlapped updates (DemoSAC without a BC term or hold)
     schedule = {"train_freq": train_freq, "gradient_steps": gradient_steps}
@@ -114,18 +113,18 @@ def main() -> None:
     result: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         data, ann = dataset(Path(tmp))
-        base = RunConfig(
+        base = RunConfig.of(
             env="lift", dataset=data, annotations=ann, timesteps=args.steps, eval_every=0,
             eval_episodes=1, checkpoint_every=0,
         )  # fmt: skip
         if not args.demo_use:
-            base = dataclasses.replace(base, bc_steps=0, bc_weight=0.0, demo_batch_fraction=0.0)
+            base = base.replace(bc_steps=0, bc_weight=0.0, demo_batch_fraction=0.0)
         if args.threads is not None:
-            base = dataclasses.replace(base, torch_threads=args.threads)
+            base = base.replace(torch_threads=args.threads)
         if args.updates_per_step is not None:
-            base = dataclasses.replace(base, updates_per_step=args.updates_per_step)
+            base = base.replace(updates_per_step=args.updates_per_step)
         if args.serial:
-            base = dataclasses.replace(base, overlap_updates=False)
+            base = base.replace(overlap_updates=False)
         sac, phirl, share = [], [], []
         for repeat in range(args.repeats):
             sac.append(sac_run(base, args.warmup))
@@ -134,11 +133,11 @@ def main() -> None:
             share.append(part)
     resolved = resolve(base)
     result = {
-        "n_envs": resolved.n_envs,
-        "subproc_envs": resolved.subproc_envs,
-        "updates_per_step": resolved.updates_per_step,
-        "torch_threads": resolved.torch_threads,
-        "overlap_updates": resolved.overlap_updates,
+        "n_envs": resolved.loop.n_envs,
+        "subproc_envs": resolved.loop.subproc_envs,
+        "updates_per_step": resolved.loop.updates_per_step,
+        "torch_threads": resolved.loop.torch_threads,
+        "overlap_updates": resolved.loop.overlap_updates,
         "demo_use": args.demo_use,
         "steps_per_s_sac_env_reward": statistics.median(sac),
         "steps_per_s_phirl": statistics.median(phirl),

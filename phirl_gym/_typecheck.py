@@ -16,7 +16,7 @@ from typing import Any
 
 from phirl_gym.errors import ConfigError
 
-__all__ = ["check_types", "describe_type"]
+__all__ = ["check_types", "check_value", "describe_type"]
 
 
 def describe_type(hint: Any) -> str:
@@ -82,8 +82,11 @@ def check_types(cls: type, data: Mapping[str, Any], prefix: str = "") -> None:
     if unknown:
         raise ConfigError(f"unknown {cls.__name__} field(s): {', '.join(prefix + n for n in unknown)}")
     for name, value in data.items():
-        if not _fits(value, hints[name]):
-            shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
-            raise ConfigError(
-                f"{prefix}{name}: expected {describe_type(hints[name])}, got {type(value).__name__} {shown}"
-            )
+        check_value(prefix + name, value, hints[name])
+
+
+def check_value(name: str, value: Any, hint: Any) -> None:
+    """Raise ConfigError unless ``value`` fits ``hint``: ``<name>: expected <type>, got <value>``."""
+    if not _fits(value, hint):
+        shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+        raise ConfigError(f"{name}: expected {describe_type(hint)}, got {type(value).__name__} {shown}")

@@ -60,12 +60,15 @@ class PHIRL:
             AnnotationError: The annotations are unreadable or do not fit their dataset.
             ConfigError: A resumed run's ``bc_demos.json`` is missing or unreadable.
         """
-        annotations = config.annotations if config.method == "phirl" else None
+        annotations = config.data.annotations if config.method == "phirl" else None
         load = {
-            "terminal_at_success": config.terminate_on_success and not config.keep_terminal_potential,
-            "hold_until": config.horizon if config.hold_success else 0,
+            "terminal_at_success": config.episodes.terminate_on_success
+            and not config.reward.keep_terminal_potential,
+            "hold_until": config.episodes.horizon if config.data.hold_success else 0,
         }
-        demos = load_demonstrations(config.env_id, config.dataset, annotations, config.filter_key, **load)
+        demos = load_demonstrations(
+            config.env_id, config.data.dataset, annotations, config.data.filter_key, **load
+        )
         online = _online_demos(config, demos, **load)
         if config.method == "dense":
             _check_recorded_rewards(demos)
@@ -73,20 +76,22 @@ class PHIRL:
             demos.expert.rewards = _success_rewards(demos)
         fresh = saved_trainer is None
         trainer = _new_trainer(config, demos) if saved_trainer is None else Trainer.load(saved_trainer)
-        if config.reward == "f_neg_top":
+        if config.reward.kind == "f_neg_top":
             trainer.set_level_anchors(*demos.level_anchors())
         trainer.add_annotated_demos(demos.annotated)
         if online:
             trainer.add_annotated_demos(online, online=True)
-        if fresh and config.shape_warmup > 0 and config.method == "phirl":  # others: for a ranking
-            trainer.warm_up(config.shape_warmup)
+        if fresh and config.demos.shape_warmup > 0 and config.method == "phirl":  # others: for a ranking
+            trainer.warm_up(config.demos.shape_warmup)
         cloned = cloned_demos(config, run_dir, demos, trainer, fresh, load)
         return cls(config, demos, trainer, cloned)
 
     def reward_env(self, venv: VecEnv) -> PHIRLVecReward:
-        """``venv`` paying the run's reward (``RunConfig.reward``) of the live trainer."""
-        keep = self.config.keep_terminal_potential
-        return PHIRLVecReward(venv, self.trainer, reward=self.config.reward, keep_terminal_potential=keep)
+        """``venv`` paying the run's reward (``RunConfig.reward.kind``) of the live trainer."""
+        keep = self.config.reward.keep_terminal_potential
+        return PHIRLVecReward(
+            venv, self.trainer, reward=self.config.reward.kind, keep_terminal_potential=keep
+        )
 
     def rounds(self) -> PHIRLCallback:
         """The callback that runs the trainer's rounds inside the run's SB3 algorithm."""
@@ -94,7 +99,7 @@ class PHIRL:
 
     def online_step(self) -> OnlineAnnotationCallback | None:
         """PHIRL's online step (``online_every``), or None where it is off."""
-        if self.config.method == "phirl" and self.config.online_every > 0:
+        if self.config.method == "phirl" and self.config.online.every > 0:
             return OnlineAnnotationCallback(self.config, self.trainer)
         return None
 
@@ -102,12 +107,14 @@ class PHIRL:
         """Demos in a fresh model's buffer and its clone; for SAC the BC term (returned, to checkpoint)."""
         config = self.config
         if fresh and isinstance(model, DemoSAC):
-            if config.expert_in_replay:
+            if config.demos.in_replay:
                 model.replay_buffer.add_expert(self.demos.expert)  # type: ignore[union-attr]
-            if config.bc_steps > 0:
-                bc.clone(model, self.cloned, config.bc_steps, seed=config.seed)
-        if isinstance(model, DemoSAC) and config.bc_weight > 0:
-            term = bc.BCTerm(model, self.cloned, config.bc_weight, config.bc_q_filter, seed=config.seed)
+            if config.demos.bc_steps > 0:
+                bc.clone(model, self.cloned, config.demos.bc_steps, seed=config.seed)
+        if isinstance(model, DemoSAC) and config.demos.bc_weight > 0:
+            term = bc.BCTerm(
+                model, self.cloned, config.demos.bc_weight, config.demos.bc_q_filter, seed=config.seed
+            )
             model.use_bc_term(term)
             return term
         return None
@@ -116,16 +123,20 @@ class PHIRL:
 def round_callback(config: RunConfig, trainer: Any, expert: ExpertData) -> PHIRLCallback:
     """The callback that runs the trainer's rounds inside the run's SB3 algorithm."""
     shared = {
-        "log_pi": config.disc_log_pi,
-        "log_pi_floor": config.disc_log_pi_floor,
+        "log_pi": config.reward.disc_log_pi,
+        "log_pi_floor": config.reward.disc_log_pi_floor,
         "seed": config.seed,
-        "reward_rate": config.policy_reward_rate,
+        "reward_rate": config.reward.policy_rate,
     }
     if config.algo == "sac":
         return SACPHIRLCallback(
-            trainer, expert, update_every=config.update_every, policy_window=config.policy_window, **shared
+            trainer,
+            expert,
+            update_every=config.rounds.update_every,
+            policy_window=config.rounds.policy_window,
+            **shared,
         )
-    return PPOPHIRLCallback(trainer, expert, normalize_reward=config.normalize_reward, **shared)
+    return PPOPHIRLCallback(trainer, expert, normalize_reward=config.loop.normalize_reward, **shared)
 
 
 def _online_demos(config: RunConfig, demos: Demonstrations, **load: Any) -> list[AnnotatedDemo]:
@@ -137,7 +148,7 @@ def _online_demos(config: RunConfig, demos: Demonstrations, **load: Any) -> list
         AnnotationError: Its annotations are unreadable or do not fit it.
     """
     annotated: list[AnnotatedDemo] = []
-    for dataset, labels in config.online_demos:
+    for dataset, labels in config.online.demos:
         rollouts = load_demonstrations(config.env_id, dataset, labels, **load)
         if rollouts.obs_dim != demos.obs_dim:
             raise DatasetError(
@@ -200,17 +211,17 @@ def cloned_demos(
     for PHIRL, one warmed up for it alone otherwise) and writes the choice to ``bc_demos.json``; a
     resumed one reads it back from there, since its trainer has moved on since.
     """
-    if config.bc_demos == "all":
+    if config.demos.bc_demos == "all":
         return demos.expert
     path = run_dir / BC_DEMOS_FILE
     if fresh:
         ranking = _demo_ranking(config, demos, trainer)
         count = len(ranking)
-        if config.bc_demos != "successful":  # a share of every demo, from the top of the ranking
-            count = min(count, max(1, round(config.bc_keep * len(demos.dataset.demos))))
+        if config.demos.bc_demos != "successful":  # a share of every demo, from the top of the ranking
+            count = min(count, max(1, round(config.demos.bc_keep * len(demos.dataset.demos))))
         kept = [name for name, _ in ranking[:count]]
         scores = [{"demo": name, "score": score} for name, score in ranking]
-        record = {"bc_demos": config.bc_demos, "kept": kept, "ranking": scores}
+        record = {"bc_demos": config.demos.bc_demos, "kept": kept, "ranking": scores}
         write_atomic(path, json.dumps(record, indent=2))
     else:
         kept = _read_kept(path, demos)
@@ -223,8 +234,8 @@ def _demo_ranking(
     config: RunConfig, demos: Demonstrations, trainer: Trainer | None
 ) -> list[tuple[str, float]]:
     """The demos ``bc_demos`` may clone, best first, with their scores (progress per step, or length)."""
-    if config.bc_demos in ("successful", "shortest"):
-        return bc.successful_demos(demos.dataset, shortest_first=config.bc_demos == "shortest")
+    if config.demos.bc_demos in ("successful", "shortest"):
+        return bc.successful_demos(demos.dataset, shortest_first=config.demos.bc_demos == "shortest")
     if config.method != "phirl" or trainer is None:
         trainer = _ranking_trainer(config)
     return bc.rank_demos(demos, trainer)
@@ -232,10 +243,12 @@ def _demo_ranking(
 
 def _ranking_trainer(config: RunConfig) -> Trainer:
     """A PHIRL reward warmed up on the annotated demos only to rank them: a ranked clone for any method."""
-    demos = load_demonstrations(config.env_id, config.dataset, config.annotations, config.filter_key)
+    demos = load_demonstrations(
+        config.env_id, config.data.dataset, config.data.annotations, config.data.filter_key
+    )
     trainer = Trainer(demos.obs_dim, config.ranking_trainer_config(), demos.obs_keys)
     trainer.add_annotated_demos(demos.annotated)
-    trainer.warm_up(config.shape_warmup)
+    trainer.warm_up(config.demos.shape_warmup)
     return trainer
 
 

@@ -3,17 +3,17 @@
 - :func:`clone`: fit the actor's deterministic action ``tanh(μ(s))`` to the demos' actions (mean squared
   error, as robomimic's BC) for a number of Adam steps, and its log std to that of :data:`CLONE_STD`.
   With no RL after it this is the BC baseline; before SAC it is a BC-initialised actor
-  (``RunConfig.bc_steps``) that explores around the demos' actions rather than with SB3's initial std of
+  (``RunConfig.demos.bc_steps``) that explores around the demos' actions rather than with SB3's initial std of
   about 1, under which a cloned mean acts almost at random.
 - :class:`BCTerm`: adds ``weight · MSE`` on a fresh demo batch to every SAC actor update
-  (``RunConfig.bc_weight``), as TD3+BC does: :class:`~phirl_gym.sac.DemoSAC` accumulates its gradient
+  (``RunConfig.demos.bc_weight``), as TD3+BC does: :class:`~phirl_gym.sac.DemoSAC` accumulates its gradient
   just before the actor's optimiser steps. SB3's own loss and schedule are untouched. With ``q_filter``
-  (``RunConfig.bc_q_filter``) only the demo actions the critic values above the actor's own count (Nair
+  (``RunConfig.demos.bc_q_filter``) only the demo actions the critic values above the actor's own count (Nair
   et al., 2018), so the learned reward decides where the demos are followed.
 - :func:`rank_demos`: every demo scored by the progress per step PHIRL's warmed-up potential sees it
-  make (the warm-up fits ``h`` to the annotated demos' progress): with ``RunConfig.bc_keep`` < 1 the
+  make (the warm-up fits ``h`` to the annotated demos' progress): with ``RunConfig.demos.bc_keep`` < 1 the
   clone and the BC term use only the best-ranked share, the operators who get the task done quickly.
-- :func:`successful_demos`: the label-free choices of demos (``RunConfig.bc_demos`` ``successful`` and
+- :func:`successful_demos`: the label-free choices of demos (``RunConfig.demos.bc_demos`` ``successful`` and
   ``shortest``): the demos a success detector keeps, in the dataset's order or shortest first.
 """
 
@@ -129,7 +129,7 @@ class BCTerm:
 def rank_demos(demos: Demonstrations, trainer: Trainer) -> list[tuple[str, float]]:
     """Every demo's name and score, highest first: ``(h(last state) − h(first state)) / actions``.
 
-    After PHIRL's warm-up (``RunConfig.shape_warmup``) the potential ``h`` follows the annotated demos'
+    After PHIRL's warm-up (``RunConfig.demos.shape_warmup``) the potential ``h`` follows the annotated demos'
     progress, so the score is the progress per step the reward sees each demo make: a failed demo gains
     little, a hesitant one gains it slowly. Ties keep the dataset's order.
     """

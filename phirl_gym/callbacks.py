@@ -74,12 +74,12 @@ class PHIRLCallback(BaseCallback):
         expert: Demonstration transitions for the discriminator.
         log_pi: The discriminator's ``log π`` term: ``policy`` (AIRL's logit ``f − log π``), ``alpha``
             (``log π`` times SAC's entropy coefficient) or ``none`` (logit ``f``: state-only).
-        log_pi_floor: Lower bound on ``log π`` before it is scaled (``RunConfig.disc_log_pi_floor``);
+        log_pi_floor: Lower bound on ``log π`` before it is scaled (``RunConfig.reward.disc_log_pi_floor``);
             None: unbounded.
         seed: Seed of the callback's demonstration and policy subsampling.
         verbose: SB3 verbosity.
         reward_rate: How far the reward the policy is trained on moves toward the trainer's after each
-            round (``RunConfig.policy_reward_rate``): 1 is the trainer's own; below 1 a Polyak average of
+            round (``RunConfig.reward.policy_rate``): 1 is the trainer's own; below 1 a Polyak average of
             the reward net, starting from the trainer's initial net.
     """
 

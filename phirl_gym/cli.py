@@ -94,48 +94,60 @@ def _scalar_type(hint: Any) -> type | None:
     return options[0] if options[0] in (str, int, float, bool) else None
 
 
-def _field_help(field: dataclasses.Field[Any], doc: str) -> str:
+def _field_help(name: str, field: dataclasses.Field[Any], doc: str) -> str:
     text = doc.replace("``", "")
-    if field.name in _REQUIRED_FIELDS:
+    if name in _REQUIRED_FIELDS:
         text = text.rstrip(".") + " (required: here or in --config)."
     elif field.default not in (dataclasses.MISSING, None, ""):
         text = text.rstrip(".") + f" (default: {field.default})."
     return text.replace("%", "%%")
 
 
-def _add_run_config_flags(parser: argparse.ArgumentParser) -> None:
-    """One ``--kebab-case`` flag per scalar RunConfig field, default None meaning "not given"."""
+def _run_config_settings() -> list[tuple[str, Any, dataclasses.Field[Any], str]]:
+    """Every RunConfig setting with a flag: its flat name, type, field and docstring."""
+    from phirl_gym.setting_groups import GROUPS, TOP_LEVEL, settings
     from phirl_gym.settings import RunConfig
 
+    hints, docs = typing.get_type_hints(RunConfig), _field_docs(RunConfig)
+    fields = RunConfig.__dataclass_fields__
+    out = [(name, hints[name], fields[name], docs.get(name, "")) for name in TOP_LEVEL]
+    group_docs = {group: _field_docs(cls) for group, cls in GROUPS.items()}
+    for s in settings().values():
+        out.append((s.name, s.hint, s.field, group_docs[s.group].get(s.local, "")))
+    return out
+
+
+def _add_run_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One ``--kebab-case`` flag per scalar RunConfig setting, default None meaning "not given"."""
     group = parser.add_argument_group(
         "run config",
-        "the scalar fields of phirl_gym.settings.RunConfig; every field (trainer and algo_kwargs too) can "
-        "also be set with --config, and a flag wins only when it is given",
+        "the scalar settings of phirl_gym.settings.RunConfig, by their flat names; every setting (trainer "
+        "and algo_kwargs too) can also be set with --config, and a flag wins only when it is given",
     )
-    hints = typing.get_type_hints(RunConfig)
-    docs = _field_docs(RunConfig)
-    for field in dataclasses.fields(RunConfig):
-        kind = _scalar_type(hints[field.name])
+    online_demos = None
+    for name, hint, field, doc in _run_config_settings():
+        kind = _scalar_type(hint)
+        if name == "online_demos":
+            online_demos = _field_help(name, field, doc)
         if kind is None:
             continue
-        flag = "--" + field.name.replace("_", "-")
-        text = _field_help(field, docs.get(field.name, ""))
+        flag = "--" + name.replace("_", "-")
+        text = _field_help(name, field, doc)
         if kind is bool:
             group.add_argument(
-                flag, dest=field.name, action=argparse.BooleanOptionalAction, default=None, help=text
+                flag, dest=name, action=argparse.BooleanOptionalAction, default=None, help=text
             )
         else:
-            metavar = _METAVARS.get(field.name, "N" if kind in (int, float) else field.name.upper())
-            group.add_argument(flag, dest=field.name, type=kind, default=None, metavar=metavar, help=text)
-    group.add_argument(  # the one list field with a flag: each use adds a pair
+            metavar = _METAVARS.get(name, "N" if kind in (int, float) else name.upper())
+            group.add_argument(flag, dest=name, type=kind, default=None, metavar=metavar, help=text)
+    group.add_argument(  # the one list setting with a flag: each use adds a pair
         "--online-demos",
         dest="online_demos",
         nargs=2,
         action="append",
         default=None,
         metavar=("DATASET", "ANNOTATIONS"),
-        help=_field_help(RunConfig.__dataclass_fields__["online_demos"], docs.get("online_demos", ""))
-        + " Repeatable; the pairs are added to those of --config.",
+        help=f"{online_demos} Repeatable; the pairs are added to those of --config.",
     )
 
 
@@ -162,8 +174,8 @@ def _config_fields(value: str | None) -> dict[str, Any]:
         raise ConfigError(
             f"{source}: must hold a JSON object of run config fields, got {type(data).__name__}"
         )
-    try:
-        RunConfig.from_dict(data)
+    try:  # a run's own config.json as stored (written before a setting or the groups existed, maybe)
+        (RunConfig.from_stored if Path(value).name == CONFIG_FILE else RunConfig.from_dict)(data)
     except ConfigError as err:
         raise ConfigError(f"{source}: {err}") from None
     return data
@@ -179,13 +191,14 @@ def run_config(args: argparse.Namespace) -> RunConfig:
     Raises:
         ConfigError: A bad ``--config`` (see :func:`_config_fields`), or no env given anywhere.
     """
+    from phirl_gym.setting_groups import flatten
     from phirl_gym.settings import RunConfig
 
-    fields = _config_fields(args.config)
+    fields = flatten(_config_fields(args.config))
     configured = list(fields.get("online_demos", []))
-    for field in dataclasses.fields(RunConfig):
-        if getattr(args, field.name, None) is not None:
-            fields[field.name] = getattr(args, field.name)
+    for name, *_ in _run_config_settings():
+        if getattr(args, name, None) is not None:
+            fields[name] = getattr(args, name)
     if getattr(args, "online_demos", None) is not None:  # a list: the flags' pairs add to --config's
         fields["online_demos"] = configured + [pair for pair in args.online_demos if pair not in configured]
     if "env" not in fields:  # a missing dataset is refused by RunConfig.validate()

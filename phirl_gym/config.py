@@ -51,7 +51,7 @@ class TrainerConfig:
     gamma: float = 0.99
     """Discount in f(s, a, s') = g(s) + gamma * (1 - terminated) * h(s') - h(s)."""
     level_weight: float = 0.1
-    """``w`` of the policy reward ``f_neg_level = log σ(g) + γĥ' − ĥ + w·ĥ'`` (``RunConfig.reward``): how
+    """``w`` of the policy reward ``f_neg_level = log σ(g) + γĥ' − ĥ + w·ĥ'`` (``RunConfig.reward.kind``): how
     much the potential's level, the progress reached, pays per step; stored with the net. The potential is
     fitted to ``potential_scale · progress_scale · progress / 100``, so its level grows with both scales
     (docs/method.md, "Reward net")."""

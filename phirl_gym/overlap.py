@@ -1,4 +1,4 @@
-"""SAC's gradient steps while subprocess envs step (``RunConfig.overlap_updates``).
+"""SAC's gradient steps while subprocess envs step (``RunConfig.loop.overlap_updates``).
 
 SB3's off-policy loop is serial: step the envs, then train. On Lift both take about as long (robosuite
 ~10 ms per step here, a SAC gradient step ~15 ms), so with the envs in their own processes the main

@@ -91,10 +91,10 @@ class EvalCurveCallback(_PeriodicCallback):
     ``seconds``: wall time since training started (across resumes)."""
 
     def __init__(self, config: RunConfig, run_dir: Path, on_eval: Callable[[], None] | None = None) -> None:
-        super().__init__(config.eval_every)
+        super().__init__(config.eval.every)
         self.config, self.run_dir, self.on_eval = config, run_dir, on_eval
         self.history: list[dict[str, float]] = []
-        self.episodes = config.eval_episodes
+        self.episodes = config.eval.episodes
         # PointLift envs are cheap: all episodes at once, one batched predict per step (robosuite: one env)
         n_envs = self.episodes if config.env == "pointlift" else 1
         self.envs = [make_eval_env(config) for _ in range(n_envs)]
@@ -183,8 +183,8 @@ class OnlineAnnotationCallback(_PeriodicCallback):
     """
 
     def __init__(self, config: RunConfig, trainer: Any) -> None:
-        super().__init__(config.online_every)
-        self.trainer, self.rollouts = trainer, config.online_rollouts
+        super().__init__(config.online.every)
+        self.trainer, self.rollouts = trainer, config.online.rollouts
         self.env = make_eval_env(config)
         self.annotators = default_annotators(seed=config.seed + 20_000)
         self.rng = np.random.default_rng(config.seed + 20_000)

@@ -43,11 +43,11 @@ class PHIRLReplayBuffer(ReplayBuffer):
         self.reward_kind = reward_kind
         """The reward kind sampled batches get: the one the env's :class:`PHIRLVecReward` pays."""
         self.keep_terminal_potential = keep_terminal_potential
-        """Compute ``f`` as if no transition were terminal (``RunConfig.keep_terminal_potential``)."""
+        """Compute ``f`` as if no transition were terminal (``RunConfig.reward.keep_terminal_potential``)."""
         self.expert_rows = 0
         """Rows at the start of the buffer that hold demonstrations (until it wraps)."""
         self.demo_fraction = demo_fraction
-        """Share of each sampled batch drawn from the demonstration rows (``RunConfig.demo_batch_fraction``,
+        """Share of each sampled batch drawn from the demonstration rows (``RunConfig.demos.batch_fraction``,
         as RLPD's symmetric sampling); the rest from the policy's. 0: uniform over every row."""
 
     def add_expert(self, expert: ExpertData) -> int:

@@ -5,7 +5,7 @@ simulated annotators of :class:`~phirl_gym.periodic.OnlineAnnotationCallback`: t
 plays episodes, they are written as a robomimic HDF5 file with simulator states, someone labels their
 progress (``phirl annotate`` for simulated annotators, ``phirl label`` for people), and
 ``phirl train --resume --online-demos FILE LABELS`` hands the labelled rollouts to the run
-(:attr:`~phirl_gym.settings.RunConfig.online_demos`).
+(:attr:`~phirl_gym.settings.RunConfig.online.demos`).
 
 * **Policy**: the run's latest. When the run's checkpoint (:func:`~phirl_gym.checkpoints.load_checkpoint`)
   is further along than its ``policy.zip`` (or there is no ``policy.zip``: a run interrupted during

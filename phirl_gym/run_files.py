@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from phirl_gym.errors import ConfigError
+from phirl_gym.setting_groups import flatten
 
 #: The run's resolved :class:`~phirl_gym.settings.RunConfig` as JSON.
 CONFIG_FILE = "config.json"
@@ -22,7 +23,9 @@ BC_DEMOS_FILE = "bc_demos.json"
 
 
 def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    """The stored config of a run directory, as a dict.
+    """The stored config of a run directory, as a dict of settings by their flat names.
+
+    Both forms load: grouped (``reward.kind``) and the flat one of runs written before the groups.
 
     Raises:
         ConfigError: No ``config.json`` there, or it is not a JSON object (one line naming the file).
@@ -36,7 +39,7 @@ def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(f"{path}: unreadable ({err})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a JSON object, got {type(data).__name__}")
-    return data
+    return flatten(data)
 
 
 def run_choice(

@@ -5,7 +5,7 @@
 - a BC term (:class:`~phirl_gym.bc.BCTerm`, :meth:`DemoSAC.use_bc_term`): its gradient joins every actor
   update just before the actor's optimiser steps (a step pre-hook of torch's optimiser, registered when
   the model is set up), as TD3+BC adds its BC loss to the actor's;
-- a critic warm-up (``actor_hold``, ``RunConfig.critic_warmup_steps``): until SAC has made that many
+- a critic warm-up (``actor_hold``, ``RunConfig.demos.critic_warmup_steps``): until SAC has made that many
   gradient steps its actor does not learn, so the critic learns the clone's values first;
 - overlapped updates: when the model's env stack holds a :class:`~phirl_gym.overlap.TrainWhileStepping`,
   the gradient steps SB3's schedule asks for after an env step run while the envs simulate the next one.

@@ -15,7 +15,6 @@ demos whenever a run is built, fresh or resumed: the checkpoint does not hold th
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import io
 import os
@@ -74,9 +73,9 @@ class Run:
 def resolve(config: RunConfig) -> RunConfig:
     """The resolved config (:meth:`RunConfig.resolved`), with the horizon read off the env when unset."""
     resolved = config.resolved()
-    if resolved.horizon is None:
+    if resolved.episodes.horizon is None:
         env = gym.make(config.env_id)
-        resolved = dataclasses.replace(resolved, horizon=int(env.unwrapped.horizon))
+        resolved = resolved.replace(horizon=int(env.unwrapped.horizon))
         env.close()
     return resolved
 
@@ -93,11 +92,11 @@ def make_env(config: RunConfig) -> VecEnv:
     """
     return make_vec_env(
         functools.partial(_training_env, config.env_id),
-        n_envs=config.n_envs,
+        n_envs=config.loop.n_envs,
         seed=config.seed,
         env_kwargs=config.training_env_kwargs(),
-        wrapper_class=EndAtSuccess if config.terminate_on_success else None,
-        vec_env_cls=SubprocVecEnv if config.subproc_envs else DummyVecEnv,
+        wrapper_class=EndAtSuccess if config.episodes.terminate_on_success else None,
+        vec_env_cls=SubprocVecEnv if config.loop.subproc_envs else DummyVecEnv,
     )
 
 
@@ -111,13 +110,13 @@ def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
             seed=config.seed,
             replay_buffer_class=PHIRLReplayBuffer,
             replay_buffer_kwargs={
-                "demo_fraction": config.demo_batch_fraction,
-                "reward_kind": config.reward,
-                "keep_terminal_potential": config.keep_terminal_potential,
+                "demo_fraction": config.demos.batch_fraction,
+                "reward_kind": config.reward.kind,
+                "keep_terminal_potential": config.reward.keep_terminal_potential,
             },
             train_freq=train_freq,
             gradient_steps=gradient_steps,
-            actor_hold=config.critic_warmup_steps,
+            actor_hold=config.demos.critic_warmup_steps,
             **config.algo_kwargs,
         )
     return PPO("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
@@ -148,14 +147,14 @@ def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> tuple[RunCo
     ]
     if diff:
         raise ConfigError(f"{run_dir}: refusing to resume with a different config ({'; '.join(diff)})")
-    added = [pair for pair in config.online_demos if pair not in stored.online_demos]
-    return dataclasses.replace(stored, online_demos=stored.online_demos + added), bool(added)
+    added = [pair for pair in config.online.demos if pair not in stored.online.demos]
+    return stored.replace(online_demos=stored.online.demos + added), bool(added)
 
 
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
     """The reward side, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
     phirl = PHIRL.build(config, run_dir, None if checkpoint is None else checkpoint.trainer_path)
-    overlap = TrainWhileStepping(make_env(config)) if config.overlap_updates else None
+    overlap = TrainWhileStepping(make_env(config)) if config.loop.overlap_updates else None
     env = phirl.reward_env(make_env(config) if overlap is None else overlap)
     rounds = phirl.rounds()
     evals = EvalCurveCallback(
@@ -182,9 +181,9 @@ def _learn(
     callbacks = [part for part in run.stateful.values() if isinstance(part, BaseCallback)]
     # after the evaluations, so that the last status line shows the final one
     callbacks.append(ProgressCallback(config.timesteps, run.phirl, progress, report, lambda: run.evals.last))
-    if config.checkpoint_every > 0:
+    if config.loop.checkpoint_every > 0:
         callbacks.append(
-            CheckpointCallback(run_dir, config.checkpoint_every, run.trainer, run.env, run.stateful)
+            CheckpointCallback(run_dir, config.loop.checkpoint_every, run.trainer, run.env, run.stateful)
         )
     remaining = config.timesteps - run.model.num_timesteps
     if remaining > 0:
@@ -215,13 +214,13 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
     ``bc_demos`` chooses the demos as for any SAC run's clone: a ranked clone keeps those PHIRL's run of
     the seed would keep, ranked by the same warmed-up reward.
     """
-    demos = load_demonstrations(config.env_id, config.dataset, None, config.filter_key)
+    demos = load_demonstrations(config.env_id, config.data.dataset, None, config.data.filter_key)
     cloned = cloned_demos(config, run_dir, demos, None, fresh=True, load={})
     env = make_eval_env(config)
     model = SAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
     start = time.perf_counter()
-    bc.clone(model, cloned, config.bc_steps, seed=config.seed)
-    result = evaluate_policy(model, env, config.eval_episodes, seed=config.seed + EVAL_SEED_OFFSET)
+    bc.clone(model, cloned, config.demos.bc_steps, seed=config.seed)
+    result = evaluate_policy(model, env, config.eval.episodes, seed=config.seed + EVAL_SEED_OFFSET)
     env.close()
     row = {
         "timesteps": 0,
@@ -247,7 +246,7 @@ def train(
         config: The run definition (defaults are resolved here and stored in ``config.json``).
         out: Run directory.
         resume: Continue from the last checkpoint; the stored config must equal ``config``, except that
-            ``config.online_demos`` may add labelled rollouts (``config.json`` then lists them too).
+            ``config.online.demos`` may add labelled rollouts (``config.json`` then lists them too).
         progress: ``True``/``"auto"``: a progress bar on a terminal, a status line every 5% otherwise;
             ``"bar"``, ``"lines"``, or ``False``/``"off"`` for nothing.
         report: Called every 500 env steps with (env steps, recent training success rate or None), e.g.
@@ -263,7 +262,7 @@ def train(
     """
     config.validate()
     config = resolve(config)
-    torch.set_num_threads(config.torch_threads)
+    torch.set_num_threads(config.loop.torch_threads)
     run_dir = Path(out)
     config, added_online_demos = _open_run_dir(run_dir, config, resume)
     if config.method == "bc":

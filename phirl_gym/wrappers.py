@@ -6,7 +6,8 @@
 - :class:`PHIRLVecReward`: an SB3 ``VecEnvWrapper`` used during training. It computes the rewards of all
   sub-environments in one Rust call per step from the live :class:`~phirl_gym.Trainer` (so the reward
   follows every update) and records the transitions the callbacks need.
-- :class:`EndAtSuccess`: ends training episodes at their first success (``RunConfig.terminate_on_success``).
+- :class:`EndAtSuccess`: ends training episodes at their first success
+  (``RunConfig.episodes.terminate_on_success``).
 
 All keep the environment's own reward in ``info["env_reward"]``.
 """
@@ -110,7 +111,7 @@ def learned_reward(
     terminated: np.ndarray,
     actions: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The policy's reward for a batch (``RunConfig.reward``), computed by the core in one call.
+    """The policy's reward for a batch (``RunConfig.reward.kind``), computed by the core in one call.
 
     ``f(s, a, s')`` (``kind="f"``), ``g(s)`` (``"g"``), ``f`` with ``g`` replaced by ``log σ(g) ≤ 0``
     (``"f_neg"``: ``log σ(g) + γ h(s') − h(s)``), or that with ``h`` taken at states clipped to the
@@ -198,7 +199,7 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reward_model: A fixed learned reward: a :class:`~phirl_gym.RewardNet`, the path of its
             ``reward.safetensors`` file, or a run directory of ``phirl train`` (its ``reward.safetensors``).
         reward: ``"f"`` (AIRL's shaped training reward), ``"g"`` (the disentangled state reward),
-            ``"f_neg"`` or ``"f_neg_level"`` (``RunConfig.reward``). None: the ``reward`` of the run the
+            ``"f_neg"`` or ``"f_neg_level"`` (``RunConfig.reward.kind``). None: the ``reward`` of the run the
             model comes from (a run directory, or a model file beside a run's ``config.json``), else
             ``"f"``.
 
@@ -303,10 +304,11 @@ class PHIRLVecReward(VecEnvWrapper):
     Args:
         venv: The vectorised environment.
         source: A live :class:`~phirl_gym.Trainer` (training) or a fixed :class:`~phirl_gym.RewardNet`.
-        reward: A reward kind (:data:`REWARD_KINDS`, ``RunConfig.reward``).
+        reward: A reward kind (:data:`REWARD_KINDS`, ``RunConfig.reward.kind``).
         keep: How many recent steps to keep in :attr:`records`.
         keep_terminal_potential: Treat no step as terminal in ``f``: the potential of the state an episode
-            terminates in is kept (``γ h(s')``) rather than zeroed (``RunConfig.keep_terminal_potential``).
+            terminates in is kept (``γ h(s')``) rather than zeroed
+            (``RunConfig.reward.keep_terminal_potential``).
     """
 
     def __init__(

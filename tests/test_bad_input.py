@@ -594,7 +594,7 @@ def test_a_bad_run_directory_is_a_one_line_config_error(tmp_path, text):
     calls = [
         lambda: evaluate_run(tmp_path),
         lambda: run_alignment(tmp_path, tmp_path / "d.hdf5", tmp_path / "a.json"),
-        lambda: train(RunConfig(dataset="d.hdf5", method="airl"), tmp_path, resume=True),
+        lambda: train(RunConfig.of(dataset="d.hdf5", method="airl"), tmp_path, resume=True),
     ]
     for call in calls:
         with pytest.raises(ConfigError, match=re.escape(word)) as err:

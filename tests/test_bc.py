@@ -106,9 +106,9 @@ def test_the_bc_baseline_is_a_run_that_evaluates_like_any_other(tiny_data, tmp_p
     from phirl_gym.train import train
 
     data, _ = tiny_data
-    config = RunConfig(env="pointlift", dataset=str(data), method="bc", eval_episodes=4)
-    assert config.resolved().bc_steps == BC_STEPS and config.resolved().online_every == 0
-    run = train(RunConfig(**{**config.__dict__, "bc_steps": 300}), tmp_path / "bc", progress=False)
+    config = RunConfig.of(env="pointlift", dataset=str(data), method="bc", eval_episodes=4)
+    assert config.resolved().demos.bc_steps == BC_STEPS and config.resolved().online.every == 0
+    run = train(RunConfig.of(**{**config.flat(), "bc_steps": 300}), tmp_path / "bc", progress=False)
     assert (run / "policy.zip").exists() and not (run / "reward.safetensors").exists()
     assert (run / "eval_curve.csv").read_text().splitlines()[1].startswith("0,")
     evaluation = evaluate_run(run, episodes=3)
@@ -121,11 +121,11 @@ def test_the_dense_baseline_trains_sac_on_the_env_reward_with_the_demos_recorded
     from phirl_gym.train import _build, resolve
 
     data, _ = tiny_data
-    config = resolve(RunConfig(env="pointlift", dataset=str(data), method="dense", timesteps=300))
-    assert config.reward == "env" and config.online_every == 0
+    config = resolve(RunConfig.of(env="pointlift", dataset=str(data), method="dense", timesteps=300))
+    assert config.reward.kind == "env" and config.online.every == 0
     config.validate()
     run = _build(config, tmp_path, None)
-    expert = load_demonstrations("phirl_gym/PointLift-v0", data, hold_until=config.horizon).expert
+    expert = load_demonstrations("phirl_gym/PointLift-v0", data, hold_until=config.episodes.horizon).expert
     buffer = run.model.replay_buffer
     stored = buffer.rewards[: buffer.expert_rows].reshape(-1)
     np.testing.assert_allclose(stored, expert.rewards[: len(stored)])
@@ -152,9 +152,9 @@ def test_a_dense_run_leaves_no_reward_to_rank_and_its_sweep_cell_finishes(tiny_d
     from phirl_gym.sweep.runner import Files, run_cell
 
     data, ann = tiny_data
-    config = RunConfig(env="pointlift", dataset=str(data), method="dense", timesteps=300, eval_every=0)
+    config = RunConfig.of(env="pointlift", dataset=str(data), method="dense", timesteps=300, eval_every=0)
     files = Files(str(data), str(ann), str(data), str(ann))  # a held-out set: PHIRL's cells get ranked
-    result = run_cell(config.resolved().__dict__, str(tmp_path / "dense"), 2, files)
+    result = run_cell(config.resolved().flat(), str(tmp_path / "dense"), 2, files)
     assert not (tmp_path / "dense" / "reward.safetensors").exists()
     assert "alignment" not in result and (tmp_path / "dense" / "cell.json").exists()
 

@@ -14,6 +14,7 @@ import pytest
 
 import phirl_gym.train
 from phirl_gym.cli import build_parser, main
+from phirl_gym.setting_groups import TOP_LEVEL, settings
 from phirl_gym.settings import RunConfig
 
 BASE = ["train", "--env", "pointlift", "--dataset", "d.hdf5", "--annotations", "a.json"]
@@ -55,7 +56,7 @@ def test_config_file_values_win_over_flags_not_given(captured, tmp_path):
         "checkpoint_every": 500,
     }
     config = train_config(captured, tmp_path, *BASE, "--config", str(write(tmp_path, fields)))
-    assert {name: getattr(config, name) for name in fields} == fields
+    assert {name: config.flat()[name] for name in fields} == fields
 
 
 def test_given_flags_win_over_the_config_file(captured, tmp_path):
@@ -66,12 +67,12 @@ def test_given_flags_win_over_the_config_file(captured, tmp_path):
 
 def test_unset_flags_leave_the_run_config_defaults(captured, tmp_path):
     config = train_config(captured, tmp_path, *BASE)
-    assert config == RunConfig(env="pointlift", dataset="d.hdf5", annotations="a.json")
+    assert config == RunConfig.of(env="pointlift", dataset="d.hdf5", annotations="a.json")
 
 
-def sample(field: dataclasses.Field, hint: object) -> tuple[list[str], object] | None:
-    """Command-line words setting a scalar field, and the value they must give; None for dict fields."""
-    flag = "--" + field.name.replace("_", "-")
+def sample(name: str, field: dataclasses.Field, hint: object) -> tuple[list[str], object] | None:
+    """Command-line words setting a scalar setting, and the value they must give; None for lists."""
+    flag = "--" + name.replace("_", "-")
     union = typing.get_origin(hint) in (typing.Union, types.UnionType)
     options = [a for a in typing.get_args(hint) if a is not type(None)] if union else [hint]
     if options == [bool]:
@@ -80,32 +81,33 @@ def sample(field: dataclasses.Field, hint: object) -> tuple[list[str], object] |
     return None if value is None else ([flag, str(value)], value)
 
 
-def test_every_scalar_run_config_field_is_a_flag(captured, tmp_path):
+def test_every_scalar_run_config_setting_is_a_flag(captured, tmp_path):
     hints = typing.get_type_hints(RunConfig)
+    top = [(name, RunConfig.__dataclass_fields__[name], hints[name]) for name in TOP_LEVEL]
     words: list[str] = []
     expected: dict[str, object] = {}
-    for field in dataclasses.fields(RunConfig):
-        found = sample(field, hints[field.name])
+    for name, field, hint in [*top, *((s.name, s.field, s.hint) for s in settings().values())]:
+        found = sample(name, field, hint)
         if found is None:
-            assert field.name in ("trainer", "algo_kwargs", "online_demos")
+            assert name == "online_demos"  # a list: its own repeatable flag
             continue
         words += found[0]
-        expected[field.name] = found[1]
+        expected[name] = found[1]
     config = train_config(captured, tmp_path, "train", *words)
-    assert {name: getattr(config, name) for name in expected} == expected
-    assert len(expected) == len(dataclasses.fields(RunConfig)) - 3
+    assert {name: config.flat()[name] for name in expected} == expected
+    assert len(expected) == len(TOP_LEVEL) + len(settings()) - 1
 
 
 def test_online_demos_flags_add_pairs_to_the_config_file(captured, tmp_path):
     flags = ["--online-demos", "r2.hdf5", "r2.json", "--online-demos", "r1.hdf5", "r1.json"]
-    assert train_config(captured, tmp_path, *BASE, *flags).online_demos == [
+    assert train_config(captured, tmp_path, *BASE, *flags).online.demos == [
         ["r2.hdf5", "r2.json"],
         ["r1.hdf5", "r1.json"],
     ]
     path = write(tmp_path, {"online_demos": [["r1.hdf5", "r1.json"]]})
     config = train_config(captured, tmp_path, *BASE, "--config", str(path), *flags)
-    assert config.online_demos == [["r1.hdf5", "r1.json"], ["r2.hdf5", "r2.json"]]  # none twice
-    assert train_config(captured, tmp_path, *BASE, "--config", str(path)).online_demos == [
+    assert config.online.demos == [["r1.hdf5", "r1.json"], ["r2.hdf5", "r2.json"]]  # none twice
+    assert train_config(captured, tmp_path, *BASE, "--config", str(path)).online.demos == [
         ["r1.hdf5", "r1.json"]
     ]
 
@@ -124,10 +126,10 @@ def test_help_shows_each_fields_docstring():
 def test_inline_json_and_a_file_can_give_env_and_dataset(captured, tmp_path):
     inline = ' {"env": "pointlift", "dataset": "d.hdf5", "trainer": {"n_disc": 2}}'
     config = train_config(captured, tmp_path, "train", "--config", inline)
-    assert (config.env, config.dataset, config.trainer) == ("pointlift", "d.hdf5", {"n_disc": 2})
+    assert (config.env, config.data.dataset, config.trainer) == ("pointlift", "d.hdf5", {"n_disc": 2})
     path = write(tmp_path, {"env": "lift", "dataset": "e.hdf5", "horizon": None})
     config = train_config(captured, tmp_path, "train", "--config", str(path), "--env", "pointlift")
-    assert (config.env, config.dataset, config.horizon) == ("pointlift", "e.hdf5", None)
+    assert (config.env, config.data.dataset, config.episodes.horizon) == ("pointlift", "e.hdf5", None)
 
 
 def one_line_error(capsys, args: list[str], *needles: str) -> str:

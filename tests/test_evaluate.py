@@ -123,7 +123,9 @@ def test_a_run_with_only_its_actor_left_evaluates_as_with_its_policy(tiny_data, 
     from phirl_gym.train import train
 
     data, ann = tiny_data
-    config = RunConfig(env="pointlift", dataset=str(data), annotations=str(ann), timesteps=400, eval_every=0)
+    config = RunConfig.of(
+        env="pointlift", dataset=str(data), annotations=str(ann), timesteps=400, eval_every=0
+    )
     run = train(config, tmp_path / "run", progress=False)
     full = evaluate_run(run, episodes=4)
     (run / "policy.zip").unlink()

@@ -85,7 +85,7 @@ def datasets(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[Any, ...], 
 def test_a_golden_run_reproduces_its_committed_curves(name, datasets, tmp_path):
     spec = RUNS[name]
     data, ann = datasets[(spec["env"], *spec["data"])]
-    config = RunConfig(env=spec["env"], dataset=str(data), annotations=str(ann), seed=0, **spec["fields"])
+    config = RunConfig.of(env=spec["env"], dataset=str(data), annotations=str(ann), seed=0, **spec["fields"])
     run = train(config, tmp_path / "run", progress=False)
     if os.environ.get("PHIRL_WRITE_GOLDEN") == "1":
         (GOLDEN / name).mkdir(parents=True, exist_ok=True)

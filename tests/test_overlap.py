@@ -1,4 +1,4 @@
-"""SAC's gradient steps while subprocess envs step (RunConfig.overlap_updates), and a run that uses it."""
+"""SAC's gradient steps while subprocess envs step (``loop.overlap_updates``), and a run that uses it."""
 
 import json
 
@@ -71,6 +71,10 @@ def test_a_lift_run_with_its_defaults_steps_two_subprocess_envs_and_trains(tmp_p
     }  # fmt: skip
     run = train(RunConfig.from_dict(fields), tmp_path / "run", progress=False)
     stored = json.loads((run / "config.json").read_text())
-    assert (stored["n_envs"], stored["subproc_envs"], stored["overlap_updates"]) == (2, True, True)
+    assert (stored["loop"]["n_envs"], stored["loop"]["subproc_envs"], stored["loop"]["overlap_updates"]) == (
+        2,
+        True,
+        True,
+    )
     assert (run / "actor.safetensors").exists() and (run / "reward.safetensors").exists()
     assert len((run / "metrics.csv").read_text().splitlines()) > 2  # PHIRL rounds ran

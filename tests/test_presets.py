@@ -35,11 +35,11 @@ def test_a_toy_preset_file_adds_a_task_that_runs_resolve(tmp_path, monkeypatch):
     (tmp_path / "toy.toml").write_text(TOY)
     monkeypatch.setenv(PATH_VARIABLE, str(tmp_path))
     assert "toy" in choices()["env"]
-    run = RunConfig(env="toy", dataset="d.hdf5", annotations="a.json").resolved()
-    assert run.env_id == "phirl_gym/PointLift-v0" and run.update_every == 7
+    run = RunConfig.of(env="toy", dataset="d.hdf5", annotations="a.json").resolved()
+    assert run.env_id == "phirl_gym/PointLift-v0" and run.rounds.update_every == 7
     assert run.trainer["n_disc"] == 3 and run.trainer["progress_scale"] == 20.0  # its own, then PointLift's
     assert run.algo_kwargs["learning_starts"] == 11 and "policy_kwargs" not in run.algo_kwargs  # replaced
-    assert run.eval_every == preset("pointlift").run["eval_every"]  # the rest extends PointLift's
+    assert run.eval.every == preset("pointlift").run["eval_every"]  # the rest extends PointLift's
 
 
 @pytest.mark.parametrize(
@@ -50,6 +50,8 @@ def test_a_toy_preset_file_adds_a_task_that_runs_resolve(tmp_path, monkeypatch):
         ('env_id = "x"\nextends = "nope"\n', "extends: no preset 'nope'"),
         ('env_id = "x"\nextends = "toy"\n', "loop"),
         ('env_id = "x"\nrun = 3\n', "run: must be a table"),
+        ('env_id = "x"\n[run]\nbc_stepz = 3\n', "run.bc_stepz: not a run setting"),
+        ('env_id = "x"\n[trainer]\nlevel_weight = 0.5\n', "trainer.level_weight: a reward setting"),
         ("env_id = [", "not a readable preset file"),
     ],
 )
@@ -68,4 +70,4 @@ def test_a_preset_cannot_replace_a_built_in_one_and_an_unknown_env_lists_the_kno
         presets()
     monkeypatch.delenv(PATH_VARIABLE)
     with pytest.raises(ConfigError, match="env must be one of lift, pointlift, got 'cartpole'"):
-        RunConfig(env="cartpole", dataset="d.hdf5").resolved()
+        RunConfig.of(env="cartpole", dataset="d.hdf5").resolved()

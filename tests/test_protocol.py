@@ -73,8 +73,8 @@ def _toml(data):
     ],
 )
 def test_each_method_resolves_its_clone_s_demos(fields, expected):
-    config = RunConfig(env="lift", dataset="d.hdf5", annotations="a.json", **fields).resolved()
-    assert (config.bc_demos, config.bc_keep, config.shape_warmup) == expected
+    config = RunConfig.of(env="lift", dataset="d.hdf5", annotations="a.json", **fields).resolved()
+    assert (config.demos.bc_demos, config.demos.bc_keep, config.demos.shape_warmup) == expected
     assert config.resolved() == config
 
 
@@ -119,15 +119,17 @@ def test_sparse_sac_trains_on_the_success_signal_and_reports_the_dense_reward(ti
     from phirl_gym.train import _build, resolve
 
     data, _ = tiny_data
-    config = resolve(RunConfig(env="pointlift", dataset=str(data), method="sparse", timesteps=300))
-    assert config.reward == "env" and not config.terminate_on_success
+    config = resolve(RunConfig.of(env="pointlift", dataset=str(data), method="sparse", timesteps=300))
+    assert config.reward.kind == "env" and not config.episodes.terminate_on_success
     assert (
         config.training_env_kwargs()["reward_shaping"] is False
         and "reward_shaping" not in config.env_kwargs()
     )
     run = _build(config, tmp_path, None)
     assert run.env.venv.get_attr("reward_shaping") == [False]
-    dense = load_demonstrations("phirl_gym/PointLift-v0", data, hold_until=config.horizon).expert.rewards
+    dense = load_demonstrations(
+        "phirl_gym/PointLift-v0", data, hold_until=config.episodes.horizon
+    ).expert.rewards
     buffer = run.model.replay_buffer
     stored = buffer.rewards[: buffer.expert_rows].reshape(-1)
     np.testing.assert_array_equal(stored, (dense[: len(stored)] >= 1.0 - 1e-4).astype(np.float32))
@@ -136,9 +138,9 @@ def test_sparse_sac_trains_on_the_success_signal_and_reports_the_dense_reward(ti
 
 
 def test_an_unbounded_log_pi_floor_can_be_written_in_toml():
-    config = RunConfig(dataset="d.hdf5", annotations="a.json", disc_log_pi_floor=float("-inf"))
+    config = RunConfig.of(dataset="d.hdf5", annotations="a.json", disc_log_pi_floor=float("-inf"))
     config.validate()
-    assert config.resolved().disc_log_pi_floor is None
+    assert config.resolved().reward.disc_log_pi_floor is None
 
 
 # --- tune and test apart ---------------------------------------------------------------------------------
@@ -190,7 +192,7 @@ def test_tune_and_test_grids_that_draw_apart_load_and_each_seed_has_its_own_data
         "mh/standard/airl/seed100",
         "mh/standard/airl/seed101",
     ]
-    assert tune.run_config(tune.cells()[0], "d", "a").reward == "f"
+    assert tune.run_config(tune.cells()[0], "d", "a").reward.kind == "f"
 
 
 @pytest.mark.parametrize(
@@ -274,7 +276,7 @@ def _fake_cell(grid, root, cell, files, success, commit, **change):
     run = root / cell.path
     run.mkdir(parents=True)
     config = resolve(grid.run_config(cell, files["dataset"], files["annotations"]))
-    (run / "config.json").write_text(RunConfig(**{**config.__dict__, **change}).to_json())
+    (run / "config.json").write_text(RunConfig.of(**{**config.flat(), **change}).to_json())
     final = {"episodes": 10, "success_count": int(10 * success), "success_rate": success}
     final.update(success_at_end_rate=success / 2, env_reward_mean=100 * success)
     curve = {"timesteps": [0, 300], "success_rate": [0.0, success], "success_at_end_rate": [0.0, success / 2]}
@@ -368,8 +370,13 @@ def test_the_bootstrap_interval_is_the_percentiles_of_the_resampled_seed_means()
 
 
 def test_gail_resolves_to_a_state_action_discriminator_and_refuses_ending_at_success():
-    config = RunConfig(env="lift", dataset="d.hdf5", method="gail").resolved()
-    assert (config.reward, config.disc_log_pi, config.bc_demos, config.shape_warmup) == (
+    config = RunConfig.of(env="lift", dataset="d.hdf5", method="gail").resolved()
+    assert (
+        config.reward.kind,
+        config.reward.disc_log_pi,
+        config.demos.bc_demos,
+        config.demos.shape_warmup,
+    ) == (
         "gail",
         "none",
         "all",
@@ -380,9 +387,9 @@ def test_gail_resolves_to_a_state_action_discriminator_and_refuses_ending_at_suc
         not trainer.shaping_enabled and not trainer.disc_sees_potential and not trainer.disc_trains_potential
     )
     with pytest.raises(ConfigError, match="terminate_on_success: method gail"):
-        RunConfig(dataset="d.hdf5", method="gail", terminate_on_success=True).validate()
+        RunConfig.of(dataset="d.hdf5", method="gail", terminate_on_success=True).validate()
     with pytest.raises(ConfigError, match="reward: 'gail' is method gail's"):
-        RunConfig(dataset="d.hdf5", annotations="a.json", reward="gail").validate()
+        RunConfig.of(dataset="d.hdf5", annotations="a.json", reward="gail").validate()
 
 
 def test_gail_learns_a_reward_of_states_and_actions_that_pays_the_demos_actions(tiny_data, tmp_path):

@@ -66,7 +66,7 @@ def test_each_benchmark_grid_resolves_to_the_configs_its_cells_ran_with(path):
         if not stored_path.exists():
             continue
         stored = resolve(RunConfig.from_stored(json.loads(stored_path.read_text())))
-        fresh = resolve(grid.run_config(cell, stored.dataset, stored.annotations))
+        fresh = resolve(grid.run_config(cell, stored.data.dataset, stored.data.annotations))
         diff = stored.differences(fresh, ignore=NOT_COMPARED)
         assert not diff, f"{_name(path.parent)}/{cell.path}: {diff}"
 

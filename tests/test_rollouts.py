@@ -174,16 +174,16 @@ def test_labelled_rollouts_join_a_resumed_run_and_stay(
     assert main([*resume, "--online-demos", *pair, "--seed", "5"]) == 2  # other fields must still match
     assert (
         "refusing to resume" in one_error_line(capsys)
-        and json.loads(config_file.read_text())["online_demos"] == []
+        and json.loads(config_file.read_text())["online"]["demos"] == []
     )
     dataset_demos = len(load_annotations(tiny_data[1]).demos)
     assert main([*resume, "--online-demos", *pair]) == 0
     assert annotated_counts == [dataset_demos + 3]
-    assert json.loads(config_file.read_text())["online_demos"] == [pair]
+    assert json.loads(config_file.read_text())["online"]["demos"] == [pair]
     assert (interrupted / "policy.zip").exists()  # the run went on to its end
     train(run_config(tiny_data), interrupted, resume=True, progress=False)  # a plain resume keeps them
     assert annotated_counts == [dataset_demos + 3] * 2
-    assert json.loads(config_file.read_text())["online_demos"] == [pair]
+    assert json.loads(config_file.read_text())["online"]["demos"] == [pair]
     train(
         run_config(tiny_data, online_demos=[pair]), interrupted, resume=True, progress=False
     )  # no duplicate
@@ -246,4 +246,6 @@ def test_online_demos_that_do_not_fit_the_run_are_one_line_errors(
         assert main([*resume, "--online-demos", *map(str, pair)]) == 2
         line = one_error_line(capsys)
         assert str(named) in line and word in line, line
-        assert json.loads(config_file.read_text())["online_demos"] == []  # nothing kept from a failed resume
+        assert (
+            json.loads(config_file.read_text())["online"]["demos"] == []
+        )  # nothing kept from a failed resume

@@ -20,20 +20,21 @@ from phirl_gym.settings import RunConfig
 
 
 def config(**fields):
-    return RunConfig(**{"env": "pointlift", "dataset": "d.hdf5", "annotations": "a.json", **fields})
+    return RunConfig.of(**{"env": "pointlift", "dataset": "d.hdf5", "annotations": "a.json", **fields})
 
 
 def test_unset_loop_fields_take_the_env_defaults():
     for env in ("pointlift", "lift"):
         run = config(env=env).resolved()
-        assert {name: getattr(run, name) for name in preset(env).run} == preset(env).run
-    assert config(eval_episodes=3).resolved().eval_episodes == 3
+        assert {name: run.flat()[name] for name in preset(env).run} == preset(env).run
+    assert config(eval_episodes=3).resolved().eval.episodes == 3
 
 
 def test_resolved_configs_hold_every_setting_and_resolve_to_themselves():
     run = config(method="airl", trainer={"n_disc": 3}, algo_kwargs={"batch_size": 64}).resolved()
     assert run.resolved() == run
-    assert set(run.trainer) == {f.name for f in dataclasses.fields(TrainerConfig)}
+    reward_weights = {"level_weight", "level_from"}  # the reward's settings, not the trainer table's
+    assert set(run.trainer) == {f.name for f in dataclasses.fields(TrainerConfig)} - reward_weights
     assert run.trainer["n_disc"] == 3 and run.trainer["w_r"] == 0.0  # override kept, AIRL's weights
     assert run.trainer["hidden"] == list(preset("pointlift").trainer["hidden"])
     assert (
@@ -76,7 +77,7 @@ def test_invalid_run_configs_are_refused_by_name(fields, word):
 
 def test_online_demos_resolve_to_json_plain_pairs():
     run = config(online_demos=[("r.hdf5", "r.json")]).resolved()
-    assert run.online_demos == [["r.hdf5", "r.json"]] and config().resolved().online_demos == []
+    assert run.online.demos == [["r.hdf5", "r.json"]] and config().resolved().online.demos == []
     assert RunConfig.from_dict(json.loads(run.to_json())) == run
     with pytest.raises(ConfigError, match="online_demos"):
         RunConfig.from_dict({"env": "pointlift", "dataset": "d.hdf5", "online_demos": ["r.hdf5", "r.json"]})
@@ -246,17 +247,30 @@ def test_the_paper_reading_stays_available_beside_the_measured_defaults():
 
 def test_both_envs_run_whole_episodes_by_default_and_held_states_follow_the_termination():
     regimes = {
-        env: (run.terminate_on_success, run.hold_success, run.reward, run.trainer["level_weight"])
-        for env, run in ((env, RunConfig(env=env).resolved()) for env in ("pointlift", "lift"))
+        env: (
+            run.episodes.terminate_on_success,
+            run.data.hold_success,
+            run.reward.kind,
+            run.reward.level_weight,
+        )
+        for env, run in ((env, RunConfig.of(env=env).resolved()) for env in ("pointlift", "lift"))
     }
     assert regimes == {env: (False, True, "f_neg_top", 0.25) for env in ("pointlift", "lift")}
     for env in ("pointlift", "lift"):
-        ends = RunConfig(env=env, terminate_on_success=True).resolved()
-        assert ends.terminate_on_success and not ends.hold_success and ends.reward == "f_neg_top"
-    assert not RunConfig(env="pointlift", hold_success=False).resolved().hold_success
-    dense = RunConfig(env="lift", dataset="d.hdf5", method="dense", reward="f", terminate_on_success=True)
+        ends = RunConfig.of(env=env, terminate_on_success=True).resolved()
+        assert (
+            ends.episodes.terminate_on_success
+            and not ends.data.hold_success
+            and ends.reward.kind == "f_neg_top"
+        )
+    assert not RunConfig.of(env="pointlift", hold_success=False).resolved().data.hold_success
+    dense = RunConfig.of(env="lift", dataset="d.hdf5", method="dense", reward="f", terminate_on_success=True)
     dense = dense.resolved()
-    assert (dense.reward, dense.terminate_on_success, dense.hold_success) == ("env", False, True)
+    assert (dense.reward.kind, dense.episodes.terminate_on_success, dense.data.hold_success) == (
+        "env",
+        False,
+        True,
+    )
     dense.validate()  # a grid's reward and termination for the other methods resolve away
 
 
@@ -270,8 +284,8 @@ def test_the_warm_up_shapes_the_fresh_trainer_before_any_round(tiny_data, tmp_pa
 
 def test_airl_runs_no_online_step_whatever_the_grid_says():
     fields = {"online_every": 100, "online_rollouts": 2}
-    assert config(method="airl", **fields).resolved().online_every == 0
-    assert config(method="phirl", **fields).resolved().online_every == 100
+    assert config(method="airl", **fields).resolved().online.every == 0
+    assert config(method="phirl", **fields).resolved().online.every == 100
     config(method="airl", **fields).validate()
 
 
@@ -364,13 +378,13 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
         ({"bc_demos": "ranked", "bc_steps": 10}, "bc_demos: ranked ranks.*shape_warmup"),
         ({"bc_demos": "best", "bc_steps": 10}, "bc_demos must be one of"),
         (
-            {"method": "airl", "annotations": None, "bc_demos": "ranked", "bc_steps": 10, "shape_warmup": 5},
+            {"method": "airl", "annotations": "", "bc_demos": "ranked", "bc_steps": 10, "shape_warmup": 5},
             "bc_demos: ranked.*set annotations",
         ),
         ({"method": "sparse", "algo": "ppo"}, "method sparse"),
         ({"disc_log_pi_floor": float("inf")}, "disc_log_pi_floor"),
         ({"bc_keep": True, "bc_steps": 10, "shape_warmup": 10}, "bc_keep"),
-        ({"method": "bc", "annotations": None, "bc_keep": 0.5, "shape_warmup": 10}, "set annotations"),
+        ({"method": "bc", "annotations": "", "bc_keep": 0.5, "shape_warmup": 10}, "set annotations"),
         ({"expert_in_replay": False, "demo_batch_fraction": 0.5}, "demo_batch_fraction"),
         ({"reward": "env"}, "methods dense's and sparse's"),
         ({"method": "dense", "algo": "ppo"}, "method dense"),
@@ -396,7 +410,7 @@ def test_the_update_to_data_ratio_becomes_sac_s_schedule(n_envs, rate, schedule)
 
 def test_lift_s_sac_starts_from_the_clone_and_keeps_it_where_ppo_takes_no_demos():
     def demo_use(run):
-        return run.bc_steps, run.bc_weight, run.demo_batch_fraction
+        return run.demos.bc_steps, run.demos.bc_weight, run.demos.batch_fraction
 
     lift = config(env="lift").resolved()
     assert demo_use(lift) == (10_000, 100.0, 0.5) and lift.algo_kwargs["ent_coef"] == "auto_0.1"
@@ -405,13 +419,13 @@ def test_lift_s_sac_starts_from_the_clone_and_keeps_it_where_ppo_takes_no_demos(
     assert demo_use(ppo.resolved()) == (0, 0.0, 0.0)
     ppo.validate()  # Lift's demo defaults are SAC's: PPO on Lift's defaults is not refused
     config(env="lift", expert_in_replay=False).validate()
-    assert config(env="lift", expert_in_replay=False).resolved().demo_batch_fraction == 0.0
+    assert config(env="lift", expert_in_replay=False).resolved().demos.batch_fraction == 0.0
     assert demo_use(config(env="lift", bc_weight=3.0).resolved()) == (10_000, 3.0, 0.5)
 
 
 def test_lift_s_phirl_clones_the_demos_its_warmed_up_reward_ranks_best_and_bc_only_when_asked():
     def ranking(run):
-        return run.shape_warmup, run.bc_keep
+        return run.demos.shape_warmup, run.demos.bc_keep
 
     assert ranking(config(env="lift").resolved()) == (200, 0.5)
     assert ranking(config().resolved()) == (0, 1.0)
@@ -425,11 +439,19 @@ def test_lift_s_phirl_clones_the_demos_its_warmed_up_reward_ranks_best_and_bc_on
     assert ranking(config(env="lift", bc_steps=0, bc_weight=0.0).resolved()) == (200, 1.0)  # none cloned
     assert ranking(config(env="lift", algo="ppo").resolved()) == (200, 1.0)
     stored = json.loads(config(env="lift").resolved().to_json())
-    del stored["bc_keep"]  # a run stored before the setting existed cloned every demo
-    assert RunConfig.from_stored(stored).resolved().bc_keep == 1.0
+    del stored["demos"]["bc_keep"]  # a run stored before the setting existed cloned every demo
+    assert RunConfig.from_stored(stored).resolved().demos.bc_keep == 1.0
+    flat = config(env="lift").resolved().flat()  # and so did one stored before the groups
+    del flat["bc_keep"]
+    assert RunConfig.from_stored(flat).resolved().demos.bc_keep == 1.0
 
 
 def test_lift_steps_two_envs_in_their_own_processes_and_trains_while_they_step():
     run = config(env="lift").resolved()
-    assert (run.n_envs, run.subproc_envs, run.overlap_updates, run.updates_per_step) == (2, True, True, 0.5)
-    assert config(env="lift", algo="ppo").resolved().overlap_updates is False
+    assert (run.loop.n_envs, run.loop.subproc_envs, run.loop.overlap_updates, run.loop.updates_per_step) == (
+        2,
+        True,
+        True,
+        0.5,
+    )
+    assert config(env="lift", algo="ppo").resolved().loop.overlap_updates is False

@@ -6,7 +6,7 @@ separated by ``:``) holds::
     env_id = "phirl_gym/Lift-v0"   # the gymnasium id the task's runs make (registered by whoever owns it)
     extends = "_shared"            # optional: a preset whose tables this one starts from
 
-    [run]                          # RunConfig fields whose default is None
+    [run]                          # grouped settings whose default is None, by their flat names
     update_every = 100
     [trainer]                      # TrainerConfig fields
     n_disc = 1
@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from phirl_gym.errors import ConfigError
+from phirl_gym.setting_groups import settings
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -124,8 +125,19 @@ def _read_presets(files: tuple[tuple[str, Path, int], ...]) -> dict[str, Preset]
         if not isinstance(data.get("env_id"), str):
             raise ConfigError(f"{path}: env_id: a gymnasium env id is required")
         tables = {table: data.get(table, {}) for table in _TABLES}
+        _check_names(path, tables)
         out[name] = Preset(name, data["env_id"], **tables)
     return out
+
+
+def _check_names(path: Path, tables: dict[str, Any]) -> None:
+    """Refuse a ``[run]`` name that is no grouped setting, and a reward setting in ``[trainer]``."""
+    unknown = sorted(set(tables["run"]) - set(settings()))
+    if unknown:
+        raise ConfigError(f"{path}: run.{unknown[0]}: not a run setting (phirl_gym.setting_groups)")
+    moved = sorted(set(tables["trainer"]) & {"level_weight", "level_from"})
+    if moved:
+        raise ConfigError(f"{path}: trainer.{moved[0]}: a reward setting; set it in [run]")
 
 
 def preset(name: str) -> Preset:

@@ -303,7 +303,10 @@ def _check(grid: Grid) -> None:
         owned = sorted(set(fields) & set(_GRID_OWNED))
         if owned:
             raise ConfigError(f"{where}.{owned[0]}: set by the grid itself (use the grid's own field)")
-        check_types(RunConfig, fields, prefix=f"{where}.")
+        try:  # names and types only: a cell's whole config is validated below
+            RunConfig.from_dict(fields)
+        except ConfigError as err:  # "config.eval_every: expected int", "config: unknown ... field(s)"
+            raise ConfigError(f"{where}{': ' if str(err).startswith('unknown') else '.'}{err}") from None
     seen = set()
     for cell in grid.cells():  # every column's settings: choices and ranges, by field name
         if (cell.variant, cell.method) not in seen:

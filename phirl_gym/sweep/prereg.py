@@ -7,7 +7,6 @@ config is not the one the grid gives it, or that ran at another commit, so the r
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import subprocess
@@ -99,14 +98,14 @@ def refused_cells(grid: Grid, root: Path, cells: dict[Cell, dict[str, Any]]) -> 
             )
             continue
         stored = RunConfig.from_stored(json.loads((root / cell.path / "config.json").read_text())).resolved()
-        given = grid.run_config(cell, stored.dataset, stored.annotations).resolved()
-        if given.horizon is None:
+        given = grid.run_config(cell, stored.data.dataset, stored.data.annotations).resolved()
+        if given.episodes.horizon is None:
             if grid.env not in horizons:
-                horizons[grid.env] = resolve(given).horizon
-            given = dataclasses.replace(given, horizon=horizons[grid.env])
+                horizons[grid.env] = resolve(given).episodes.horizon
+            given = given.replace(horizon=horizons[grid.env])
         diff = stored.differences(given, ignore=_PATHS)
         for name in _PATHS:
-            have, want = Path(getattr(stored, name)).name, Path(files[grid.files_key(cell)][name]).name
+            have, want = Path(stored.flat()[name]).name, Path(files[grid.files_key(cell)][name]).name
             if have != want:
                 diff[name] = (have, want)
         if diff:
