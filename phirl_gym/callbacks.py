@@ -1,7 +1,8 @@
 """SB3 callbacks running one round of PHIRL's Algorithm 1 alongside PPO or SAC.
 
-:class:`PHIRLCallback` holds what both share (the trainer, the demonstrations, the bookkeeping and the
-metrics); each algorithm has its own callback for its own hook:
+:class:`PHIRLCallback` holds what both share (the trainer, the demonstrations; the bookkeeping and the
+metrics rows are :class:`~phirl_gym.training_stats.TrainingStatsCallback`'s); each algorithm has its own
+callback for its own hook:
 
 - :class:`PPOPHIRLCallback` (on-policy): the rollout is collected with the current learned reward
   (through :class:`~phirl_gym.wrappers.PHIRLVecReward`); in ``_on_rollout_end`` it runs the
@@ -18,26 +19,23 @@ clipped to ``±(1 - 1e-3)`` first (a tanh-squashed density is extreme at the bou
 
 from __future__ import annotations
 
-import collections
 from typing import Any
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 
 from phirl_gym._core import RewardNet, Transitions
 from phirl_gym.expert import ExpertData
 from phirl_gym.replay import PHIRLReplayBuffer
-from phirl_gym.reward_kinds import ENV_REWARD
 from phirl_gym.settings import LOG_PI_MODES
 from phirl_gym.trainer import Trainer
+from phirl_gym.training_stats import TrainingStatsCallback
 from phirl_gym.wrappers import (
     PHIRLVecReward,
     RewardSource,
-    StepRecord,
     learned_reward,
     reward_inputs,
 )
@@ -63,7 +61,7 @@ def policy_log_prob(model: PPO | SAC, obs: np.ndarray, actions: np.ndarray, chun
     return np.concatenate(out).astype(np.float32)
 
 
-class PHIRLCallback(BaseCallback):
+class PHIRLCallback(TrainingStatsCallback):
     """What the PPO and SAC callbacks share: the trainer, the demonstrations, bookkeeping and metrics.
 
     The model's env must be wrapped in :class:`~phirl_gym.wrappers.PHIRLVecReward` fed by the same
@@ -84,6 +82,7 @@ class PHIRLCallback(BaseCallback):
     """
 
     algorithm: type[BaseAlgorithm] = BaseAlgorithm
+    wrapper = PHIRLVecReward
 
     def __init__(
         self,
@@ -95,7 +94,7 @@ class PHIRLCallback(BaseCallback):
         log_pi_floor: float | None = None,
         reward_rate: float = 1.0,
     ) -> None:
-        super().__init__(verbose)
+        super().__init__(verbose=verbose)
         if len(expert) == 0:
             raise ValueError("PHIRLCallback needs at least one demonstration transition")
         if log_pi not in LOG_PI_MODES:
@@ -106,9 +105,6 @@ class PHIRLCallback(BaseCallback):
         self.reward_rate = reward_rate
         self._averaged_reward: RewardNet | None = trainer.reward_net() if reward_rate < 1.0 else None
         self.rng = np.random.default_rng(seed)
-        self.history: list[dict[str, float]] = []
-        self.successes: collections.deque[float] = collections.deque(maxlen=100)
-        self._episode_success: np.ndarray | None = None
         self._diagnostics: dict[str, float] = {}
 
     @staticmethod
@@ -124,15 +120,7 @@ class PHIRLCallback(BaseCallback):
             raise TypeError(
                 f"{type(self).__name__} drives {self.algorithm.__name__}, got {type(self.model).__name__}"
             )
-        self.venv = self._find_reward_wrapper()
-
-    def _find_reward_wrapper(self) -> PHIRLVecReward:
-        env = self.model.get_env()
-        while env is not None:
-            if isinstance(env, PHIRLVecReward):
-                return env
-            env = getattr(env, "venv", None)
-        raise TypeError("the model's env must be wrapped in PHIRLVecReward")
+        super()._init_callback()
 
     @property
     def policy_reward(self) -> RewardSource:
@@ -189,52 +177,19 @@ class PHIRLCallback(BaseCallback):
         config = self.trainer.config
         return max(1, config.n_disc) * (config.disc_batch_size or len(self.expert))
 
-    def _bookkeeping(self, records: list[StepRecord]) -> dict[str, float]:
-        """Episode success flags and reward means over these steps."""
-        if not records:
-            return {}
-        if self._episode_success is None or len(self._episode_success) != len(records[0].dones):
-            self._episode_success = np.zeros(len(records[0].dones), bool)
-        for r in records:
-            self._episode_success |= r.successes
-            for i in np.flatnonzero(r.dones):
-                self.successes.append(float(self._episode_success[i]))
-                self._episode_success[i] = False
-        return {
-            "learned_reward_mean": float(np.mean([r.learned_reward.mean() for r in records])),
-            "env_reward_mean": float(np.mean([r.env_reward.mean() for r in records])),
-        }
-
     def _log(self, metrics: dict[str, float]) -> None:
         metrics.update(self._diagnostics)
-        if self.successes:
-            metrics["success_rate"] = float(np.mean(self.successes))
-        metrics["timesteps"] = float(self.num_timesteps)
-        for key, value in metrics.items():
-            if key != "timesteps":
-                self.logger.record(f"phirl/{key}", value)
-        self.history.append(metrics)
-
-    def _on_step(self) -> bool:
-        return True
+        super()._log(metrics)
 
     def state(self) -> dict[str, Any]:
         """Picklable state for checkpoints (the trainer is saved separately)."""
-        return {
-            "rng": self.rng.bit_generator.state,
-            "successes": list(self.successes),
-            "episode_success": None if self._episode_success is None else self._episode_success.tolist(),
-            "history": self.history,
-            "averaged_reward": self._averaged_reward,
-        }
+        own = {"rng": self.rng.bit_generator.state, "averaged_reward": self._averaged_reward}
+        return {**super().state(), **own}
 
     def load_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state`."""
+        super().load_state(state)
         self.rng.bit_generator.state = state["rng"]
-        self.successes = collections.deque(state["successes"], maxlen=100)
-        flags = state["episode_success"]
-        self._episode_success = None if flags is None else np.array(flags, bool)
-        self.history = list(state["history"])
         self._averaged_reward = state.get("averaged_reward")
 
 
@@ -356,10 +311,6 @@ class SACPHIRLCallback(PHIRLCallback):
         return True
 
     def _round(self) -> None:
-        if self.venv.reward_kind == ENV_REWARD:  # method dense: no discriminator, only the bookkeeping
-            self._last_round_step = self.num_timesteps
-            self._log(self._bookkeeping(self.venv.pop_records()))
-            return
         obs, next_obs, actions, terminated = self.model.replay_buffer.recent_policy_transitions(
             self.policy_window
         )

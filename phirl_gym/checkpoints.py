@@ -24,7 +24,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from phirl_gym.data import write_atomic
-from phirl_gym.wrappers import PHIRLVecReward
+from phirl_gym.wrappers import RecordingVecEnv
 
 POINTER = "checkpoint.json"
 
@@ -53,14 +53,14 @@ class Checkpoint:
         """The trainer file."""
         return self.folder / "trainer.safetensors"
 
-    def load_model(self, algo: type[BaseAlgorithm], env: PHIRLVecReward) -> BaseAlgorithm:
+    def load_model(self, algo: type[BaseAlgorithm], env: RecordingVecEnv) -> BaseAlgorithm:
         """The policy (and for SAC its replay buffer) on ``env``, without resetting it."""
         model = algo.load(self.folder / "policy.zip", env=env, force_reset=False)
         if isinstance(model, SAC):
             model.load_replay_buffer(self.folder / "replay_buffer.pkl")
         return model
 
-    def restore(self, model: BaseAlgorithm, env: PHIRLVecReward, callbacks: dict[str, Stateful]) -> None:
+    def restore(self, model: BaseAlgorithm, env: RecordingVecEnv, callbacks: dict[str, Stateful]) -> None:
         """Put the environments, the callbacks and every RNG back where the checkpoint left them."""
         env.reset()  # gymnasium's order enforcement; the resume state below overwrites its effects
         env.load_resume_state(self.state["env"])
@@ -73,14 +73,14 @@ class Checkpoint:
 
 
 def save_checkpoint(
-    run_dir: Path, model: BaseAlgorithm, trainer: Any, env: PHIRLVecReward, callbacks: dict[str, Stateful]
+    run_dir: Path, model: BaseAlgorithm, trainer: Any, env: RecordingVecEnv, callbacks: dict[str, Stateful]
 ) -> Path:
     """Write a complete checkpoint into a new folder, then point ``checkpoint.json`` at it.
 
     Args:
         run_dir: The run directory.
         model: The SB3 model.
-        trainer: The PHIRL trainer (anything with ``save(path)``).
+        trainer: The PHIRL trainer (anything with ``save(path)``); None for a run on the env's reward.
         env: The training env (its resume state is kept).
         callbacks: Stateful callbacks by name (their ``state()`` is kept).
 
@@ -92,7 +92,8 @@ def save_checkpoint(
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
-    trainer.save(folder / "trainer.safetensors")
+    if trainer is not None:
+        trainer.save(folder / "trainer.safetensors")
     buffer = io.BytesIO()
     model.save(buffer)
     write_atomic(folder / "policy.zip", buffer.getvalue())

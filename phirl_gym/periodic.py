@@ -25,7 +25,7 @@ from phirl_gym.data.annotate import DEFAULT_SEGMENTS, equal_boundaries
 from phirl_gym.data.annotators import annotate_demo, default_annotators
 from phirl_gym.evaluate import evaluate_policy
 from phirl_gym.settings import RunConfig
-from phirl_gym.wrappers import PHIRLVecReward
+from phirl_gym.wrappers import RecordingVecEnv
 
 #: The learning curve's episodes are seeded with the run's seed plus this (apart from training's).
 EVAL_SEED_OFFSET = 10_000
@@ -65,7 +65,7 @@ class CheckpointCallback(_PeriodicCallback):
     """Saves a checkpoint at the first rollout boundary after every ``every`` env steps."""
 
     def __init__(
-        self, run_dir: Path, every: int, trainer: Any, env: PHIRLVecReward, callbacks: dict[str, Stateful]
+        self, run_dir: Path, every: int, trainer: Any, env: RecordingVecEnv, callbacks: dict[str, Stateful]
     ) -> None:
         super().__init__(every)
         self.run_dir, self.trainer, self.env, self.callbacks = run_dir, trainer, env, callbacks

@@ -18,7 +18,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from stable_baselines3.common.callbacks import BaseCallback
 
-from phirl_gym.callbacks import PHIRLCallback
+from phirl_gym.training_stats import TrainingStatsCallback
 
 #: Share of the run between two status lines (no terminal).
 STATUS_EVERY = 0.05
@@ -30,7 +30,7 @@ class ProgressCallback(BaseCallback):
 
     Args:
         total: Env steps of the whole run.
-        phirl: The PHIRL callback (its recent training success is shown).
+        stats: The run's training stats (their recent training success is shown).
         mode: ``auto`` (a bar on a terminal, lines otherwise), ``bar``, ``lines`` or ``off``.
         report: Called every 500 env steps with (env steps, recent training success or None).
         last_eval: Returns the latest evaluation of the current policy (a dict with ``timesteps`` and
@@ -40,7 +40,7 @@ class ProgressCallback(BaseCallback):
     def __init__(
         self,
         total: int,
-        phirl: PHIRLCallback,
+        stats: TrainingStatsCallback,
         mode: Mode = "auto",
         report: Callable[[int, float | None], None] | None = None,
         last_eval: Callable[[], dict[str, float] | None] | None = None,
@@ -48,11 +48,11 @@ class ProgressCallback(BaseCallback):
         super().__init__()
         if mode == "auto":
             mode = "bar" if Console().is_terminal else "lines"
-        self.total, self.phirl, self.mode, self.report, self.last_eval = total, phirl, mode, report, last_eval
+        self.total, self.stats, self.mode, self.report, self.last_eval = total, stats, mode, report, last_eval
         self.bar: Progress | None = None
 
     def _success(self) -> float | None:
-        return float(np.mean(self.phirl.successes)) if self.phirl.successes else None
+        return float(np.mean(self.stats.successes)) if self.stats.successes else None
 
     def _rate(self) -> float:
         return (self.num_timesteps - self.start_steps) / max(time.perf_counter() - self.start, 1e-9)

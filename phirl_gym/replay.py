@@ -11,15 +11,15 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from phirl_gym.expert import ExpertData
-from phirl_gym.reward_kinds import ENV_REWARD, RewardKind
+from phirl_gym.reward_kinds import RewardKind
 from phirl_gym.wrappers import RewardSource, learned_reward
 
 
 class PHIRLReplayBuffer(ReplayBuffer):
     """A replay buffer whose sampled rewards come from the live reward net, never from storage.
 
-    Under the env's own reward (``reward_kind`` ``"env"``, ``method = "dense"``) the stored rewards are
-    returned, the demos' being the dataset's.
+    Without a reward kind (``reward_kind`` None: the env's own reward, methods ``dense`` and ``sparse``)
+    the stored rewards are returned, the demos' being the dataset's.
 
     ``demo_fraction``, ``reward_kind`` and ``keep_terminal_potential`` arrive through SAC's
     ``replay_buffer_kwargs``: the share of every batch drawn from the demonstrations, and the reward the
@@ -34,14 +34,15 @@ class PHIRLReplayBuffer(ReplayBuffer):
         self,
         *args: Any,
         demo_fraction: float = 0.0,
-        reward_kind: RewardKind = "f",
+        reward_kind: RewardKind | None = "f",
         keep_terminal_potential: bool = False,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
         self.reward_source: RewardSource | None = None
         self.reward_kind = reward_kind
-        """The reward kind sampled batches get: the one the env's :class:`PHIRLVecReward` pays."""
+        """The reward kind sampled batches get: the one the env's :class:`PHIRLVecReward` pays (None: the
+        stored rewards, as :class:`~phirl_gym.wrappers.RecordingVecEnv` pays the env's own)."""
         self.keep_terminal_potential = keep_terminal_potential
         """Compute ``f`` as if no transition were terminal (``RunConfig.reward.keep_terminal_potential``)."""
         self.expert_rows = 0
@@ -107,7 +108,7 @@ class PHIRLReplayBuffer(ReplayBuffer):
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         samples = super()._get_samples(batch_inds, env)
-        if self.reward_source is None or self.reward_kind == ENV_REWARD:
+        if self.reward_source is None or self.reward_kind is None:
             return samples
         obs = samples.observations.cpu().numpy()
         next_obs = samples.next_observations.cpu().numpy()

@@ -33,8 +33,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from phirl_gym import bc
-from phirl_gym.algorithm import PHIRL, cloned_demos
-from phirl_gym.callbacks import PHIRLCallback
+from phirl_gym.algorithm import PHIRL, EnvReward
 from phirl_gym.checkpoints import Checkpoint, Stateful, has_checkpoint, load_checkpoint
 from phirl_gym.data import write_atomic
 from phirl_gym.errors import ConfigError
@@ -50,10 +49,12 @@ from phirl_gym.periodic import (
 )
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
+from phirl_gym.run_demos import cloned_demos
 from phirl_gym.run_files import ACTOR_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.sac import DemoSAC
 from phirl_gym.settings import ENV_REWARD_METHODS, RunConfig
-from phirl_gym.wrappers import EndAtSuccess, PHIRLVecReward
+from phirl_gym.training_stats import TrainingStatsCallback
+from phirl_gym.wrappers import EndAtSuccess, RecordingVecEnv
 
 
 @dataclass
@@ -62,9 +63,11 @@ class Run:
 
     config: RunConfig
     trainer: Any
-    env: PHIRLVecReward
+    """The PHIRL trainer; None for the SAC baselines on the env's reward."""
+    env: RecordingVecEnv
     model: BaseAlgorithm
-    phirl: PHIRLCallback
+    rounds: TrainingStatsCallback
+    """The PHIRL rounds (or, on the env's reward, the training stats): ``metrics.csv``'s rows."""
     evals: EvalCurveCallback
     stateful: dict[str, Stateful]
     """The callbacks a checkpoint keeps, by name (``phirl``, ``eval``, ``online``)."""
@@ -100,7 +103,7 @@ def make_env(config: RunConfig) -> VecEnv:
     )
 
 
-def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
+def make_model(config: RunConfig, env: RecordingVecEnv) -> BaseAlgorithm:
     """A fresh SB3 model with the resolved config's algorithm settings."""
     if config.algo == "sac":
         train_freq, gradient_steps = config.sac_schedule()
@@ -111,8 +114,8 @@ def make_model(config: RunConfig, env: PHIRLVecReward) -> BaseAlgorithm:
             replay_buffer_class=PHIRLReplayBuffer,
             replay_buffer_kwargs={
                 "demo_fraction": config.demos.batch_fraction,
-                "reward_kind": config.reward.kind,
-                "keep_terminal_potential": config.reward.keep_terminal_potential,
+                "reward_kind": env.reward_kind,  # what the env pays; None: the env's own, stored
+                "keep_terminal_potential": env.keep_terminal_potential,
             },
             train_freq=train_freq,
             gradient_steps=gradient_steps,
@@ -153,25 +156,29 @@ def _open_run_dir(run_dir: Path, config: RunConfig, resume: bool) -> tuple[RunCo
 
 def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> Run:
     """The reward side, env, model and callbacks of a run: fresh, or as the checkpoint left them."""
-    phirl = PHIRL.build(config, run_dir, None if checkpoint is None else checkpoint.trainer_path)
+    side: PHIRL | EnvReward
+    if config.method in ENV_REWARD_METHODS:  # plain SAC runs: no discriminator
+        side = EnvReward.build(config, run_dir, fresh=checkpoint is None)
+    else:
+        side = PHIRL.build(config, run_dir, None if checkpoint is None else checkpoint.trainer_path)
     overlap = TrainWhileStepping(make_env(config)) if config.loop.overlap_updates else None
-    env = phirl.reward_env(make_env(config) if overlap is None else overlap)
-    rounds = phirl.rounds()
+    env = side.reward_env(make_env(config) if overlap is None else overlap)
+    rounds = side.rounds()
     evals = EvalCurveCallback(
         config, run_dir, on_eval=lambda: write_csv(run_dir / "metrics.csv", rounds.history)
     )
     stateful: dict[str, Stateful] = {"phirl": rounds, "eval": evals}
-    if (online := phirl.online_step()) is not None:
+    if (online := side.online_step()) is not None:
         stateful["online"] = online
     if checkpoint is None:
         model = make_model(config, env)
     else:
         model = checkpoint.load_model(DemoSAC if config.algo == "sac" else PPO, env)
-    if (term := phirl.prepare(model, fresh=checkpoint is None)) is not None:
+    if (term := side.prepare(model, fresh=checkpoint is None)) is not None:
         stateful["bc"] = term
     if checkpoint is not None:
         checkpoint.restore(model, env, stateful)
-    return Run(config, phirl.trainer, env, model, rounds, evals, stateful)
+    return Run(config, side.trainer, env, model, rounds, evals, stateful)
 
 
 def _learn(
@@ -180,7 +187,7 @@ def _learn(
     config = run.config
     callbacks = [part for part in run.stateful.values() if isinstance(part, BaseCallback)]
     # after the evaluations, so that the last status line shows the final one
-    callbacks.append(ProgressCallback(config.timesteps, run.phirl, progress, report, lambda: run.evals.last))
+    callbacks.append(ProgressCallback(config.timesteps, run.rounds, progress, report, lambda: run.evals.last))
     if config.loop.checkpoint_every > 0:
         callbacks.append(
             CheckpointCallback(run_dir, config.loop.checkpoint_every, run.trainer, run.env, run.stateful)
@@ -192,11 +199,11 @@ def _learn(
 
 
 def _write_outputs(run: Run, run_dir: Path) -> None:
-    if run.config.method not in ENV_REWARD_METHODS:  # their SAC trains no reward: an untrained net is none
+    if run.trainer is not None:  # the SAC baselines on the env's reward learn none
         run.trainer.reward_net().save(run_dir / REWARD_FILE)
         run.trainer.save(run_dir / "trainer.safetensors")
     _save_policy(run.model, run_dir)
-    write_csv(run_dir / "metrics.csv", run.phirl.history)
+    write_csv(run_dir / "metrics.csv", run.rounds.history)
 
 
 def _save_policy(model: BaseAlgorithm, run_dir: Path) -> None:

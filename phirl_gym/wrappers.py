@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from phirl_gym._core import RewardNet
 from phirl_gym.errors import ConfigError, ShapeError
-from phirl_gym.reward_kinds import ENV_REWARD, REWARD_KINDS, RewardKind
+from phirl_gym.reward_kinds import REWARD_KINDS, RewardKind
 from phirl_gym.run_files import CONFIG_FILE, REWARD_FILE, read_run_config, run_choice
 from phirl_gym.trainer import Trainer
 
@@ -220,7 +220,7 @@ class PHIRLReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.reward_net = load_reward_model(reward_model)
         check_compatible(self.reward_net, env.observation_space, _env_obs_keys(env), env.action_space)
-        self.reward_kind: RewardKind = reward
+        self.reward_kind = reward
         self._last_obs: np.ndarray | None = None
         self._spec_is_the_envs = False
 
@@ -281,7 +281,7 @@ class EndAtSuccess(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 @dataclass
 class StepRecord:
-    """What :class:`PHIRLVecReward` saw on one vectorised step (arrays over the sub-environments)."""
+    """What :class:`RecordingVecEnv` saw on one vectorised step (arrays over the sub-environments)."""
 
     obs: np.ndarray
     actions: np.ndarray
@@ -293,37 +293,28 @@ class StepRecord:
     successes: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
 
-class PHIRLVecReward(VecEnvWrapper):
-    """SB3 VecEnv wrapper computing every sub-environment's learned reward in one Rust call per step.
+class RecordingVecEnv(VecEnvWrapper):
+    """SB3 VecEnv wrapper that keeps the last ``keep`` steps in :attr:`records` for the callbacks.
 
-    At episode ends it scores the transition with ``info["terminal_observation"]`` (the true next
-    observation), and treats only a real termination (not ``TimeLimit.truncated``) as terminal for the
-    potential term. The env reward is kept in ``info["env_reward"]``. The last ``keep`` steps are kept in
-    :attr:`records` for the callbacks (PPO relabels its rollout from them).
+    It pays the env's own reward (the SAC baselines, methods ``dense`` and ``sparse``);
+    :class:`PHIRLVecReward` pays a learned one. At episode ends a record holds the true next observation
+    (``info["terminal_observation"]``) and marks only a real termination (not ``TimeLimit.truncated``)
+    as terminal. The env reward is kept in ``info["env_reward"]``.
 
     Args:
         venv: The vectorised environment.
-        source: A live :class:`~phirl_gym.Trainer` (training) or a fixed :class:`~phirl_gym.RewardNet`.
-        reward: A reward kind (:data:`REWARD_KINDS`, ``RunConfig.reward.kind``).
         keep: How many recent steps to keep in :attr:`records`.
         keep_terminal_potential: Treat no step as terminal in ``f``: the potential of the state an episode
             terminates in is kept (``γ h(s')``) rather than zeroed
             (``RunConfig.reward.keep_terminal_potential``).
     """
 
-    def __init__(
-        self,
-        venv: VecEnv,
-        source: RewardSource,
-        reward: RewardKind = "f",
-        keep: int = 100_000,
-        keep_terminal_potential: bool = False,
-    ) -> None:
+    #: The learned reward kind it pays; None: the env's own.
+    reward_kind: RewardKind | None = None
+
+    def __init__(self, venv: VecEnv, keep: int = 100_000, keep_terminal_potential: bool = False) -> None:
         super().__init__(venv)
-        check_compatible(source, venv.observation_space, _env_obs_keys(venv), venv.action_space)
-        self.source = source
         self.keep_terminal_potential = keep_terminal_potential
-        self.reward_kind: RewardKind = reward
         self.keep = keep
         self.records: list[StepRecord] = []
         self._last_obs: np.ndarray | None = None
@@ -340,11 +331,15 @@ class PHIRLVecReward(VecEnvWrapper):
         self._actions = np.asarray(actions)
         self.venv.step_async(actions)
 
+    def rewards(self, next_obs: np.ndarray, terminated: np.ndarray, env_rewards: np.ndarray) -> np.ndarray:
+        """The rewards paid for the step from the last observations and actions: the env's own."""
+        return np.asarray(env_rewards, np.float32)
+
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        """Receive the step and replace the rewards by the learned ones (one Rust call)."""
+        """Receive the step, record it and pay :meth:`rewards`."""
         obs, env_rewards, dones, infos = self.venv.step_wait()
         if self._last_obs is None or self._actions is None:
-            raise RuntimeError("PHIRLVecReward: step before reset")
+            raise RuntimeError(f"{type(self).__name__}: step before reset")
         next_obs = np.array(obs, dtype=np.float32, copy=True)
         terminated = np.zeros(self.num_envs, dtype=np.float32)
         successes = np.zeros(self.num_envs, dtype=bool)
@@ -355,12 +350,7 @@ class PHIRLVecReward(VecEnvWrapper):
                 next_obs[i] = info["terminal_observation"]
                 truncated = info.get("TimeLimit.truncated", False)
                 terminated[i] = 0.0 if truncated or self.keep_terminal_potential else 1.0
-        if self.reward_kind == ENV_REWARD:
-            rewards = np.asarray(env_rewards, np.float32)
-        else:
-            rewards = learned_reward(
-                self.source, self.reward_kind, self._last_obs, next_obs, terminated, self._actions
-            )
+        rewards = self.rewards(next_obs, terminated, env_rewards)
         self.records.append(
             StepRecord(
                 self._last_obs,
@@ -395,3 +385,48 @@ class PHIRLVecReward(VecEnvWrapper):
         for i, env_state in enumerate(state["envs"]):
             self.venv.env_method("load_resume_state", env_state, indices=[i])
         self._last_obs = state["last_obs"]
+
+
+class PHIRLVecReward(RecordingVecEnv):
+    """SB3 VecEnv wrapper computing every sub-environment's learned reward in one Rust call per step.
+
+    The records and the episode ends are :class:`RecordingVecEnv`'s (PPO relabels its rollout from
+    them).
+
+    Args:
+        venv: The vectorised environment.
+        source: A live :class:`~phirl_gym.Trainer` (training) or a fixed :class:`~phirl_gym.RewardNet`.
+        reward: A reward kind (:data:`REWARD_KINDS`, ``RunConfig.reward.kind``).
+        keep: How many recent steps to keep in :attr:`records`.
+        keep_terminal_potential: Treat no step as terminal in ``f``: the potential of the state an episode
+            terminates in is kept (``γ h(s')``) rather than zeroed.
+
+    Raises:
+        ValueError: ``reward`` is not a learned reward kind (the env's own is :class:`RecordingVecEnv`'s).
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        source: RewardSource,
+        reward: RewardKind = "f",
+        keep: int = 100_000,
+        keep_terminal_potential: bool = False,
+    ) -> None:
+        super().__init__(venv, keep, keep_terminal_potential)
+        if reward not in REWARD_KINDS:
+            raise ValueError(
+                f"reward must be one of {', '.join(REWARD_KINDS)}, got {reward!r} "
+                "(RecordingVecEnv pays the env's own reward)"
+            )
+        check_compatible(source, venv.observation_space, _env_obs_keys(venv), venv.action_space)
+        self.source = source
+        self.reward_kind = reward
+
+    def rewards(self, next_obs: np.ndarray, terminated: np.ndarray, env_rewards: np.ndarray) -> np.ndarray:
+        """The learned reward of the step (one Rust call for every sub-environment)."""
+        if self._last_obs is None or self._actions is None:
+            raise RuntimeError("PHIRLVecReward: step before reset")
+        return learned_reward(
+            self.source, self.reward_kind, self._last_obs, next_obs, terminated, self._actions
+        )

@@ -119,21 +119,29 @@ def test_the_dense_baseline_trains_sac_on_the_env_reward_with_the_demos_recorded
     from phirl_gym.expert import load_demonstrations
     from phirl_gym.settings import RunConfig
     from phirl_gym.train import _build, resolve
+    from phirl_gym.training_stats import TrainingStatsCallback
+    from phirl_gym.wrappers import RecordingVecEnv
 
     data, _ = tiny_data
     config = resolve(RunConfig.of(env="pointlift", dataset=str(data), method="dense", timesteps=300))
     assert config.reward.kind == "env" and config.online.every == 0
     config.validate()
     run = _build(config, tmp_path, None)
+    # a plain SAC run: no trainer, an env that records its steps and pays the env's reward, no rounds
+    assert run.trainer is None and type(run.env) is RecordingVecEnv and run.env.reward_kind is None
+    assert type(run.rounds) is TrainingStatsCallback and run.rounds.every == config.rounds.update_every
     expert = load_demonstrations("phirl_gym/PointLift-v0", data, hold_until=config.episodes.horizon).expert
     buffer = run.model.replay_buffer
     stored = buffer.rewards[: buffer.expert_rows].reshape(-1)
     np.testing.assert_allclose(stored, expert.rewards[: len(stored)])
     assert np.ptp(stored) > 0  # the recorded env rewards, not zeros
-    run.model.learn(300, callback=run.phirl)
+    run.model.learn(300, callback=run.rounds)
     samples = buffer.sample(64)
     rows = buffer.rewards[: buffer.pos].reshape(-1)
     assert np.isin(samples.rewards.numpy().reshape(-1), rows).all()  # stored rewards, not a net's
+    steps = [row["timesteps"] for row in run.rounds.history]  # metrics.csv: a row every update_every
+    assert steps == [float(config.rounds.update_every * (i + 1)) for i in range(len(steps))] and steps
+    assert all(row["learned_reward_mean"] == row["env_reward_mean"] for row in run.rounds.history)
     run.env.close()
 
 

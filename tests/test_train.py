@@ -306,7 +306,7 @@ def test_a_run_s_reward_keeps_the_range_of_its_demonstrations(tiny_data, tmp_pat
 
     fields = {"terminate_on_success": False, "hold_success": True, "reward": "f_neg_level"}
     config = resolve(tiny_run(tiny_data, timesteps=100, eval_every=0, **fields))
-    expert = _build(config, tmp_path / "b", checkpoint=None).phirl.expert
+    expert = _build(config, tmp_path / "b", checkpoint=None).rounds.expert
     states = np.concatenate([expert.obs, expert.next_obs])
     run = train(config, tmp_path / "r", progress=False)
     low, high = RewardNet.load(run / "reward.safetensors").demo_range

@@ -7,7 +7,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import phirl_gym  # noqa: F401
 from phirl_gym import ConfigError, ModelFileError, RewardNet, ShapeError, Trainer, TrainerConfig
-from phirl_gym.wrappers import PHIRLReward, PHIRLVecReward, learned_reward
+from phirl_gym.wrappers import PHIRLReward, PHIRLVecReward, RecordingVecEnv, learned_reward
 
 
 def pointlift_net(**kwargs):
@@ -95,6 +95,20 @@ def test_vec_wrapper_scores_all_envs_at_once_with_terminal_observations():
         obs = new_obs
     assert saw_done
     assert len(wrapped.pop_records()) == 6 and wrapped.records == []
+
+
+def test_the_recording_wrapper_pays_the_env_reward_and_the_learned_one_refuses_it():
+    venv = make_vec_env("phirl_gym/PointLift-v0", n_envs=2, seed=0, env_kwargs={"horizon": 4})
+    plain = RecordingVecEnv(venv)
+    plain.reset()
+    _, rewards, _, infos = plain.step(np.stack([plain.action_space.sample() for _ in range(2)]))
+    np.testing.assert_array_equal(rewards, np.float32([info["env_reward"] for info in infos]))
+    record = plain.pop_records()[0]
+    np.testing.assert_array_equal(record.learned_reward, record.env_reward)
+    assert plain.reward_kind is None
+    trainer = Trainer(venv.observation_space.shape[0], TrainerConfig(hidden=(8,)))
+    with pytest.raises(ValueError, match="RecordingVecEnv pays the env's own reward"):
+        PHIRLVecReward(venv, trainer, reward="env")
 
 
 # ------------------------------------------------------------------ specs, model paths, registered ids
@@ -240,10 +254,13 @@ def test_env_ids_have_one_definition():
 def test_the_never_positive_reward_keeps_the_order_of_g_and_the_potential_part_of_f():
     env, net = pointlift_net(seed=5)
     rng = np.random.default_rng(0)
+    env.observation_space.seed(0)
     obs = np.stack([env.observation_space.sample() for _ in range(64)]).astype(np.float32)
     next_obs = obs[rng.permutation(64)]
     done = np.zeros(64, np.float32)
     g = net.reward(obs)
     state_part = learned_reward(net, "f_neg", obs, next_obs, done) - (net.shaped(obs, next_obs, done) - g)
     assert (state_part < 0).all()
-    np.testing.assert_array_equal(np.argsort(state_part), np.argsort(g))
+    # monotone in g: ordered by g, it never falls (near-equal g may round to equal values in float32)
+    assert (np.diff(state_part[np.argsort(g)]) >= -1e-5).all()
+    assert np.corrcoef(state_part, g)[0, 1] > 0.9
