@@ -142,3 +142,45 @@ def _committed_size(folder: Path) -> int:
 def test_results_stay_small():
     size = _committed_size(RESULTS)
     assert size < MAX_BYTES, f"results/ holds {size / 2**20:.1f} MB (data/ aside), over {MAX_BYTES} bytes"
+
+
+DRAFTS = sorted(BENCHMARK.glob("*/test/grid.draft.toml"))
+
+
+def _write_test_grid() -> object:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "write_test_grid", RESULTS.parent / "experiments" / "write_test_grid.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("draft", DRAFTS, ids=lambda p: _name(p.parent))
+def test_each_test_grid_draft_is_a_valid_test_grid_once_its_winners_are_written(draft, tmp_path):
+    """A draft fixed before its tune finished becomes a grid ``phirl sweep`` accepts, whatever wins."""
+    import tomllib
+
+    writer = _write_test_grid()
+    for grid in BENCHMARK.glob("*/*/grid.toml"):  # the tuning grids, where the draft's paths expect them
+        (tmp_path / grid.relative_to(BENCHMARK)).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / grid.relative_to(BENCHMARK)).write_text(grid.read_text())
+    out = tmp_path / draft.relative_to(BENCHMARK).parent / "grid.toml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tune = (out.parent / tomllib.loads(draft.read_text())["tune"]).resolve()
+    search = tomllib.loads(tune.read_text())["search"]
+    winners = {  # the last configuration of each method wins, say
+        f"{dataset}/{method}": {"winner": name, "winner_fields": configs[name]}
+        for dataset in tomllib.loads(tune.read_text())["datasets"]
+        for method, configs in search.items()
+        for name in [list(configs)[-1]]
+    }
+    (tune.parent / "report.json").write_text(json.dumps({"tuning": winners}))
+    out.write_text(writer.fill(draft.read_text(), winners))  # type: ignore[attr-defined]
+    grid = load_grid(out)
+    rows = [line.split()[1] for line in draft.read_text().splitlines() if line.startswith("#@ ")]
+    assert rows and set(rows) <= set(grid.variants)
+    assert all(grid.variants[row]["winner"] in winners for row in rows)
