@@ -3,7 +3,8 @@ r"""Write a benchmark test grid from its draft and the tuning report: the tuned 
 A draft (``results/benchmark/*/test/grid.draft.toml``, committed with the plan before the tune finished)
 is a test grid whose tuned rows are one line each, ``#@ NAME KEY CLONE``: the row ``NAME`` runs the
 tuning report's winner of ``KEY`` (``mh/airl``) from the clone ``CLONE`` (``all``, ``shortest`` or
-``ranked``; the last two keep half the demos, ``ranked`` after a 200-step warm-up). The grid written
+``ranked``; the last two keep half the demos, ``ranked`` after a 200-step warm-up); lines right after
+it add settings to the row (a labelled row's ``online_every``, say). The grid written
 names the winner (``winner = KEY``) and writes every one of its fields out, which ``phirl sweep`` checks
 against the report (``check_winners``) before the grid runs. Commit the grid on its own, then run it::
 
@@ -54,7 +55,6 @@ def tuned_row(name: str, key: str, clone: str, tuning: dict[str, Any]) -> list[s
         f'winner = "{key}"',
         *(f"{k} = {toml_value(v)}" for k, v in won["winner_fields"].items()),
         *CLONES[clone],
-        "",
     ]
 
 
