@@ -320,6 +320,46 @@ def test_the_test_report_refuses_a_cell_not_run_as_registered(tmp_path):
     assert "committed at abc" in text and "## Refused cells" in text
 
 
+def test_a_test_report_adds_the_contrasts_its_grid_states_beside_the_phirl_comparisons(tmp_path):
+    from phirl_gym.sweep import write_report
+
+    variants = {
+        "ranked": {"methods": ["bc"], "bc_demos": "ranked", "bc_keep": 0.5, "shape_warmup": 5},
+        "shortest": {"methods": ["bc"], "bc_demos": "shortest", "bc_keep": 0.5},
+        "plain": {"methods": ["phirl"]},
+    }
+    contrasts = [["ranked", "shortest"]]
+    grid, root = grid_from_dict({**TEST, "variants": variants, "contrasts": contrasts}), tmp_path / "test"
+    files = _files(grid, root)
+    (root / "preregistration.json").write_text(json.dumps({"grid_commit": "abc", "code_commit": "abc"}))
+    success = {"ranked": 0.8, "shortest": 0.6, "plain": 0.4}
+    for cell in grid.cells():
+        _fake_cell(grid, root, cell, files[grid.files_key(cell)], success[cell.variant], "abc")
+    report = write_report(grid, root)
+    assert set(report["comparisons"]) == {
+        "mh/plain/phirl vs mh/ranked/bc",
+        "mh/plain/phirl vs mh/shortest/bc",
+        "mh/ranked/bc vs mh/shortest/bc",  # the stated contrast; bc against bc is no PHIRL pair
+    }
+    pair = report["comparisons"]["mh/ranked/bc vs mh/shortest/bc"]["final_success"]
+    assert pair["difference"] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize(
+    ("contrasts", "needle"),
+    [
+        ([["ranked"]], r"contrasts\[0\]: a pair of two different variants"),
+        ([["ranked", "ranked"]], r"contrasts\[0\]: a pair of two different variants"),
+        ([["ranked", "nope"]], r"contrasts\[0\]: 'nope' is not a variant"),
+        ([["ranked", "both"]], r"contrasts\[0\]: variant 'both' runs more than one method"),
+    ],
+)
+def test_a_bad_contrast_is_refused_by_its_place(contrasts, needle):
+    variants = {"ranked": {"methods": ["airl"]}, "both": {"methods": ["phirl", "airl"]}}
+    with pytest.raises(ConfigError, match=needle):
+        grid_from_dict({**TEST, "variants": variants, "contrasts": contrasts})
+
+
 def test_the_tuning_report_ranks_each_method_s_configurations_by_the_grid_s_rule(tmp_path):
     from phirl_gym.sweep import write_report
 

@@ -59,6 +59,9 @@ the winner's in the tuning grid's ``report.json``::
     winner = "mh/airl"           # the tuning report's winner of dataset mh, method airl
     reward = "f_neg"             # ... every field of its configuration, with its value
     terminate_on_success = true
+
+Its report compares every PHIRL group with every other group of its dataset; ``contrasts`` adds the
+pairs of other variants the test states in advance (``contrasts = [["bc_ranked", "bc_shortest"]]``).
 """
 
 from __future__ import annotations
@@ -161,6 +164,9 @@ class Grid:
     """Tune: the winner has the highest mean over seeds of the first, ties broken by the next ones."""
     tune: str | None = None
     """Test: the tuning grid's file (relative to this one), whose draws this grid must not share."""
+    contrasts: list[list[str]] = field(default_factory=list)
+    """Pairs of variants (each of one method) the report compares on every dataset, beside every PHIRL
+    group against the others: the comparisons a test states before it runs."""
 
     def cells(self) -> list[Cell]:
         """Every cell, datasets outermost, seeds innermost."""
@@ -343,6 +349,19 @@ def _check_phase(grid: Grid) -> None:
         raise ConfigError(f"select: a list of {', '.join(SELECT_METRICS)}, got {grid.select!r}")
     if (grid.phase == "test") != (grid.tune is not None):
         raise ConfigError('tune: a test grid (phase "test") and only it names its tuning grid\'s file')
+    _check_contrasts(grid)
+
+
+def _check_contrasts(grid: Grid) -> None:
+    """Each contrast is two different variants of the grid, each running one method."""
+    for i, pair in enumerate(grid.contrasts):
+        if len(pair) != 2 or pair[0] == pair[1]:
+            raise ConfigError(f"contrasts[{i}]: a pair of two different variants, got {pair!r}")
+        for name in pair:
+            if name not in grid.variants:
+                raise ConfigError(f"contrasts[{i}]: {name!r} is not a variant of the grid")
+            if len(grid.variants[name].get("methods", grid.methods)) != 1:
+                raise ConfigError(f"contrasts[{i}]: variant {name!r} runs more than one method")
 
 
 def check_apart(test: Grid, tune: Grid, where: str = "tune") -> None:

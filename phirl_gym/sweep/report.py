@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -157,9 +158,13 @@ def _group(seeds: list[dict[str, Any]], failed: int) -> dict[str, Any]:
     }
 
 
-def _comparisons(groups: dict[str, Any]) -> dict[str, Any]:
-    """Every PHIRL group against every other group of its dataset, on each of :data:`METRICS`."""
-    out = {}
+def _comparisons(groups: dict[str, Any], contrasts: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
+    """Every PHIRL group against every other group of its dataset, then the grid's contrasts.
+
+    ``contrasts`` name groups after their dataset (``variant/method``); each is compared on every
+    dataset, on each of :data:`METRICS`.
+    """
+    pairs = []
     for a, ga in groups.items():
         for b, gb in groups.items():
             same_data = a.split("/", 1)[0] == b.split("/", 1)[0]
@@ -167,17 +172,39 @@ def _comparisons(groups: dict[str, Any]) -> dict[str, Any]:
                 continue
             if b.endswith("/phirl") and b < a:  # each PHIRL pair once
                 continue
-            pair = {}
-            for metric in METRICS:
-                va = [s[metric] for s in ga["per_seed"] if s[metric] is not None]
-                vb = [s[metric] for s in gb["per_seed"] if s[metric] is not None]
-                pair[metric] = {
-                    "difference": float(np.mean(va) - np.mean(vb)) if va and vb else None,
-                    "ci95": difference_ci(va, vb),
-                    "welch_p": welch_p(va, vb),
-                }
-            out[f"{a} vs {b}"] = pair
-    return out
+            pairs.append((a, b))
+    for dataset in dict.fromkeys(name.split("/", 1)[0] for name in groups):
+        for a, b in contrasts:
+            a, b = f"{dataset}/{a}", f"{dataset}/{b}"
+            if groups.get(a, {}).get("seeds") and groups.get(b, {}).get("seeds") and (a, b) not in pairs:
+                pairs.append((a, b))
+    return {f"{a} vs {b}": _difference(groups[a], groups[b]) for a, b in pairs}
+
+
+def _difference(ga: dict[str, Any], gb: dict[str, Any]) -> dict[str, Any]:
+    """Group ``ga`` minus ``gb`` on each of :data:`METRICS`.
+
+    Each: the difference of the seed means, its bootstrap interval, and Welch's p over the seed means.
+    """
+    pair = {}
+    for metric in METRICS:
+        va = [s[metric] for s in ga["per_seed"] if s[metric] is not None]
+        vb = [s[metric] for s in gb["per_seed"] if s[metric] is not None]
+        pair[metric] = {
+            "difference": float(np.mean(va) - np.mean(vb)) if va and vb else None,
+            "ci95": difference_ci(va, vb),
+            "welch_p": welch_p(va, vb),
+        }
+    return pair
+
+
+def _contrast_groups(grid: Grid) -> list[tuple[str, str]]:
+    """The grid's contrasts as group names after the dataset (``variant/method``)."""
+
+    def group(variant: str) -> str:
+        return f"{variant}/{grid.variants[variant].get('methods', grid.methods)[0]}"
+
+    return [(group(a), group(b)) for a, b in grid.contrasts]
 
 
 def _tuning(grid: Grid, groups: dict[str, Any]) -> dict[str, Any]:
@@ -252,7 +279,7 @@ def collect_results(grid: Grid, root: Path) -> dict[str, Any]:
     groups = {g: _group(seeds[g], failed[g]) for g in sorted(set(seeds) | set(failed))}
     phase: dict[str, Any] = {}
     if grid.phase:
-        phase["comparisons"] = _comparisons(groups)
+        phase["comparisons"] = _comparisons(groups, _contrast_groups(grid))
         phase["refused"] = {cell.path: reason for cell, reason in refused.items()}
     if grid.phase == "tune":
         phase["tuning"] = _tuning(grid, groups)
