@@ -285,20 +285,21 @@ class Trainer:
     def load(path: str | PathLike[str]) -> Trainer:
         """Restore a trainer saved by :meth:`save`, bit for bit (weights, moments, normaliser, RNG)."""
 
-    # The torch backend (phirl_gym.torch_backend) computes in torch and keeps the rest in a core trainer.
+    # The torch backend (phirl_gym.torch_backend) keeps its state in torch and its draws in a Sampler; it
+    # reads and writes the core's files through a trainer built for the purpose, with these.
     @property
     def adam_steps(self) -> tuple[int, int]:
         """Steps taken so far by the discriminator and the shaping Adam optimisers."""
-    def sample_demo_indices(self) -> list[int]:
-        """Demo indices of one sampled shaping step, drawn as ``train_round`` draws them (advances the RNG).
-
-        Empty when the trainer holds no demos.
-        """
-    def sample_minibatch_indices(self, n: int) -> list[int] | None:
-        """Rows of one discriminator minibatch of ``n`` transitions, drawn as ``train_round`` draws them.
-
-        None (and no draw) when the step uses the whole set (``disc_batch_size`` 0 or >= ``n``).
-        """
+    @property
+    def sampler(self) -> Sampler:
+        """A copy of the trainer's draws at their current position."""
+    def set_sampler(self, sampler: Sampler) -> None:
+        """Continue from the draws of ``sampler`` (a copy of it)."""
+    @property
+    def level_anchors(self) -> tuple[_F32, _F32] | None:
+        """The ``f_neg_top`` threshold's anchor states ``(start, end)``; None if unanchored or fixed."""
+    def set_fixed_level_threshold(self, value: float) -> None:
+        """Fix the ``f_neg_top`` threshold at ``value`` (as a net saved with an anchored one loads)."""
     def load_state_dict(
         self, state: Mapping[str, npt.ArrayLike], adam_steps: tuple[int, int], n_rounds: int
     ) -> None:
@@ -307,4 +308,23 @@ class Trainer:
         ``state`` must hold every tensor :meth:`state_dict` names and no other. Raises ShapeError for a
         tensor of another shape and InvalidValueError for a missing or unknown tensor, a non-finite value
         or a negative variance; then nothing has changed.
+        """
+
+class Sampler:
+    """A trainer's random draws: the demos of each shaping step, the rows of each discriminator minibatch.
+
+    One ChaCha8 stream from the trainer's seed; :class:`Trainer` draws from one, and so does the torch
+    backend, so both draw the same demos and minibatches from the same seed.
+    """
+
+    def __init__(self, seed: int) -> None: ...
+    def demo_indices(self, n_data: int, n_online: int, per_step: int) -> list[int]:
+        """``per_step`` indices into ``n_data`` dataset demos, then ``n_online`` online ones.
+
+        At most half of them online, topped up from the other kind when one has too few; empty without demos.
+        """
+    def minibatch_indices(self, n: int, size: int) -> list[int] | None:
+        """Rows of one minibatch of ``size`` of ``n`` transitions.
+
+        None (and no draw) when ``size`` is 0 or at least ``n``.
         """

@@ -147,7 +147,7 @@ pub fn trainer_to_bytes(trainer: &Trainer, python_config: &str) -> Result<Vec<u8
         tensors.extend(params_tensors(&format!("{prefix}.v."), &opt.v));
     }
     let mut meta = net_metadata(net, TRAINER_FORMAT);
-    let rng = &trainer.rng;
+    let rng = &trainer.sampler.rng;
     meta.insert("trainer_config".into(), trainer.config.to_json()?);
     meta.insert(PYTHON_CONFIG_KEY.into(), python_config.into());
     meta.insert("disc_adam_step".into(), trainer.disc_opt.adam.step.to_string());
@@ -338,7 +338,7 @@ pub fn trainer_from_bytes(bytes: &[u8], source: &str) -> Result<(Trainer, Option
     let mut rng: ChaCha8Rng = rand::SeedableRng::from_seed(seed);
     rng.set_stream(file.parse("rng_stream")?);
     rng.set_word_pos(file.parse("rng_word_pos")?);
-    trainer.rng = rng;
+    trainer.sampler.rng = rng;
     Ok((trainer, file.meta.get(PYTHON_CONFIG_KEY).cloned()))
 }
 

@@ -12,7 +12,8 @@ use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
 use crate::airl::Batch;
 use crate::error::CoreError;
 use crate::io;
-use crate::reward::{NetParams, PolicyReward, RewardNet as CoreRewardNet, LEGACY_LEVEL_WEIGHT};
+use crate::reward::{LevelThreshold, NetParams, PolicyReward, RewardNet as CoreRewardNet, LEGACY_LEVEL_WEIGHT};
+use crate::sampler::Sampler as CoreSampler;
 use crate::shaping::Demo;
 use crate::trainer::{add_disc_metrics, add_shaping_metrics, Metrics, Trainer as CoreTrainer, TrainerConfig};
 
@@ -137,6 +138,8 @@ fn eval_head<'py>(
 
 /// A demonstrations' range as numpy `(low, high)`.
 type RangeArrays<'py> = (Bound<'py, numpy::PyArray1<f32>>, Bound<'py, numpy::PyArray1<f32>>);
+/// The `f_neg_top` threshold's anchor states `(start, end)`.
+type AnchorArrays<'py> = (Bound<'py, numpy::PyArray2<f32>>, Bound<'py, numpy::PyArray2<f32>>);
 
 /// The net's demonstrations' range as `(low, high)`, or None.
 fn demo_range<'py>(py: Python<'py>, net: &CoreRewardNet) -> Option<RangeArrays<'py>> {
@@ -665,8 +668,8 @@ impl Trainer {
         )
     }
 
-    // The torch backend (phirl_gym/torch_backend) computes in torch and keeps everything else in a Rust
-    // trainer: config validation, initial weights, annotated demos, the RNG and the file format.
+    // The torch backend (phirl_gym/torch_backend) keeps its state in torch and its draws in a Sampler;
+    // it reads and writes the core's files through a trainer built for the purpose, with these.
 
     /// Steps taken so far by the discriminator and the shaping Adam optimisers.
     #[getter]
@@ -674,15 +677,31 @@ impl Trainer {
         (self.inner.disc_opt.adam.step, self.inner.shape_opt.adam.step)
     }
 
-    /// Demo indices of one sampled shaping step, drawn exactly as `train_round` draws them.
-    fn sample_demo_indices(&mut self) -> Vec<usize> {
-        self.inner.sample_demos()
+    /// A copy of the trainer's draws, at their current position.
+    #[getter]
+    fn sampler(&self) -> Sampler {
+        Sampler { inner: self.inner.sampler.clone() }
     }
 
-    /// Rows of one discriminator minibatch of a set of `n` transitions, drawn exactly as `train_round`
-    /// draws them; None when the step uses the whole set.
-    fn sample_minibatch_indices(&mut self, n: usize) -> Option<Vec<usize>> {
-        self.inner.minibatch_indices(n)
+    /// Continue from the draws of `sampler` (a copy of it).
+    fn set_sampler(&mut self, sampler: PyRef<'_, Sampler>) {
+        self.inner.sampler = sampler.inner.clone();
+    }
+
+    /// The `f_neg_top` threshold's anchors `(start, end)`, or None (unanchored, or a fixed threshold).
+    #[getter]
+    fn level_anchors<'py>(&self, py: Python<'py>) -> Option<AnchorArrays<'py>> {
+        match &self.inner.net.level_threshold {
+            Some(LevelThreshold::Anchored { start, end, .. }) => {
+                Some((start.clone().into_pyarray(py), end.clone().into_pyarray(py)))
+            }
+            _ => None,
+        }
+    }
+
+    /// Fix the `f_neg_top` threshold at `value` (as a net saved with an anchored one loads).
+    fn set_fixed_level_threshold(&mut self, value: f32) {
+        self.inner.net.level_threshold = Some(LevelThreshold::Fixed(value));
     }
 
     /// Replace the state: every tensor of `state_dict()` (all required, no others), the Adam step counts
@@ -747,6 +766,36 @@ fn fill_params_from_dict(state: &Bound<'_, PyDict>, prefix: &str, into: &mut Net
     Ok(())
 }
 
+/// The trainer's random draws (see `_core.pyi`): the demos of each shaping step, the rows of each
+/// discriminator minibatch.
+#[pyclass(module = "phirl_gym._core")]
+#[derive(Clone)]
+pub struct Sampler {
+    inner: CoreSampler,
+}
+
+#[pymethods]
+impl Sampler {
+    #[new]
+    fn new(seed: u64) -> Self {
+        Sampler { inner: CoreSampler::new(seed) }
+    }
+
+    /// `per_step` indices into `n_data` dataset demos then `n_online` online ones, as a round draws them.
+    fn demo_indices(&mut self, n_data: usize, n_online: usize, per_step: usize) -> Vec<usize> {
+        self.inner.demos(n_data, n_online, per_step)
+    }
+
+    /// Rows of one minibatch of `size` of `n` transitions, as a round draws them; None: the whole set.
+    fn minibatch_indices(&mut self, n: usize, size: usize) -> Option<Vec<usize>> {
+        self.inner.minibatch(n, size)
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Sampler(word_pos={})", self.inner.rng.get_word_pos())
+    }
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FORMAT_VERSION", io::FORMAT_VERSION)?;
@@ -755,5 +804,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Transitions>()?;
     m.add_class::<AnnotatedDemo>()?;
     m.add_class::<Trainer>()?;
+    m.add_class::<Sampler>()?;
     Ok(())
 }

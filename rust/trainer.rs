@@ -3,14 +3,12 @@
 use std::collections::BTreeMap;
 
 use ndarray::{concatenate, ArrayView2, Axis};
-use rand::seq::index;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 use crate::airl::{discriminator_loss, Batch, DiscMetrics};
 use crate::error::Result;
 use crate::nn::Adam;
 use crate::reward::{NetParams, RewardNet};
+use crate::sampler::Sampler;
 use crate::shaping::{shaping_loss, Demo, ShapingLosses};
 pub use crate::trainer_config::{PhiPairs, ShapeForm, ShapeTarget, TrainerConfig};
 use crate::value_err;
@@ -50,7 +48,7 @@ pub struct Trainer {
     pub net: RewardNet,
     pub disc_opt: Optimizer,
     pub shape_opt: Optimizer,
-    pub rng: ChaCha8Rng,
+    pub sampler: Sampler,
     /// Annotated demos: the dataset's first, then `online` ones (policy rollouts annotated during training).
     pub demos: Vec<Demo>,
     pub online: Vec<Demo>,
@@ -64,10 +62,8 @@ impl Trainer {
             .with_level_weight(config.level_weight)?;
         let disc_opt = Optimizer::new(config.disc_lr, &config, &net.params);
         let shape_opt = Optimizer::new(config.shape_lr, &config, &net.params);
-        // A stream distinct from the weight initialisation's.
-        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-        rng.set_stream(1);
-        Ok(Trainer { config, net, disc_opt, shape_opt, rng, demos: Vec::new(), online: Vec::new(), n_rounds: 0 })
+        let sampler = Sampler::new(config.seed);
+        Ok(Trainer { config, net, disc_opt, shape_opt, sampler, demos: Vec::new(), online: Vec::new(), n_rounds: 0 })
     }
 
     /// Add annotated demos; `online` ones (annotated policy rollouts) fill at most half of each sampled
@@ -97,15 +93,7 @@ impl Trainer {
     /// `demos_per_step` demo indices (into dataset then online demos): half from each kind (the dataset's
     /// get the odd one), topped up from the other kind when one has too few.
     pub fn sample_demos(&mut self) -> Vec<usize> {
-        let (n_data, n_online) = (self.demos.len(), self.online.len());
-        let k = self.config.demos_per_step.min(n_data + n_online);
-        if n_online == 0 {
-            return index::sample(&mut self.rng, n_data, k).into_vec();
-        }
-        let k_data = k.div_ceil(2).min(n_data).max(k.saturating_sub(n_online));
-        let mut out = index::sample(&mut self.rng, n_data, k_data).into_vec();
-        out.extend(index::sample(&mut self.rng, n_online, k - k_data).into_iter().map(|i| n_data + i));
-        out
+        self.sampler.demos(self.demos.len(), self.online.len(), self.config.demos_per_step)
     }
 
     fn check_batches(&self, expert: &Batch, policy: &Batch) -> Result<()> {
@@ -189,8 +177,7 @@ impl Trainer {
     /// Rows of one discriminator minibatch of a set of `n` transitions; None when the step uses the whole
     /// set (`disc_batch_size` 0 or at least `n`).
     pub fn minibatch_indices(&mut self, n: usize) -> Option<Vec<usize>> {
-        let size = self.config.disc_batch_size;
-        (size != 0 && size < n).then(|| index::sample(&mut self.rng, n, size).into_vec())
+        self.sampler.minibatch(n, self.config.disc_batch_size)
     }
 
     fn minibatch(&mut self, batch: &Batch) -> Batch {
@@ -271,6 +258,9 @@ pub mod tests {
     use super::*;
     use crate::nn::Mlp;
     use crate::test_util::{random_batch, random_states};
+    use rand::seq::index;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
     use serde_json::{json, Value};
 
     pub fn test_config() -> TrainerConfig {
@@ -511,7 +501,7 @@ pub mod tests {
         let mut t = trainer_with_demos(7); // 4 dataset demos
         t.config.demos_per_step = 4;
         // without online demos the sampling is what it always was
-        let mut rng_copy = t.rng.clone();
+        let mut rng_copy = t.sampler.rng.clone();
         assert_eq!(t.clone().sample_demos(), index::sample(&mut rng_copy, 4, 4).into_vec());
         let online = (0..10)
             .map(|_| Demo::new(random_states(11, 3, &mut rng), vec![0, 10], vec![0.0, 5.0]).expect("valid"))

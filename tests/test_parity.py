@@ -937,3 +937,23 @@ def test_config_fields_are_all_exercised():
     }
     assert allowed <= set(core), f"not core fields: {sorted(allowed - set(core))}"
     assert same <= allowed, f"parity config leaves these at their defaults: {sorted(same - allowed)}"
+
+
+def test_the_torch_twin_keeps_no_core_trainer_only_the_core_s_sampler(tmp_path):
+    """A second implementation of the API: its state is torch's; its draws are the core's Sampler's."""
+    from phirl_gym import _core
+
+    dim, cfg = 5, config((8,), disc_batch_size=4, n_shape=0)
+    rust, twin = RustTrainer(dim, cfg), TorchTrainer(dim, cfg)
+    path = tmp_path / "twin.safetensors"
+    twin.save(path)
+    for trainer in (twin, TorchTrainer.load(path)):
+        held = list(vars(trainer).values())
+        assert not any(isinstance(v, _core.Trainer) for v in held)
+        assert sum(isinstance(v, _core.Sampler) for v in held) == 1
+    batch = random_transitions(np.random.default_rng(0), 20, dim)
+    rust.train_round(batch, batch)
+    twin.train_round(batch, batch)
+    (sampler,) = (v for v in vars(twin).values() if isinstance(v, _core.Sampler))
+    assert sampler.minibatch_indices(20, 4) == rust.sampler.minibatch_indices(20, 4)  # drawn alike
+    assert rust.sampler.minibatch_indices(20, 4) != _core.Sampler(cfg.seed).minibatch_indices(20, 4)

@@ -167,6 +167,11 @@ class DemoBank:
     def __len__(self) -> int:
         return int(self._data.numel() + self._online.numel())
 
+    @property
+    def counts(self) -> tuple[int, int]:
+        """How many dataset demos and how many online ones it holds (the sampler's ``n_data, n_online``)."""
+        return int(self._data.numel()), int(self._online.numel())
+
     def add(self, demos: Sequence[_core.AnnotatedDemo], online: bool) -> None:
         """Pack validated demos and append them (``online``: annotated policy rollouts)."""
         if not demos:

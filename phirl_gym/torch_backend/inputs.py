@@ -66,6 +66,32 @@ def observations(value: npt.ArrayLike, field: str, obs_dim: int) -> np.ndarray:
     return array
 
 
+def range_states(value: npt.ArrayLike, field: str, obs_dim: int) -> np.ndarray:
+    """The states a demo range is taken over: the core's ``RewardNet.set_demo_range`` checks."""
+    array = observations(value, field, obs_dim)
+    if len(array) == 0:
+        raise InvalidValueError(f"{field} must hold at least one row")
+    return array
+
+
+def anchor_states(value: npt.ArrayLike, field: str, obs_dim: int) -> np.ndarray:
+    """One end's anchor states of ``f_neg_top``'s threshold: the core's ``set_level_anchors`` checks."""
+    array = observations(value, field, obs_dim)
+    if len(array) == 0:
+        raise InvalidValueError(f"level anchors {field} must hold at least one state")
+    return array
+
+
+def check_demo_widths(demos: Sequence[_core.AnnotatedDemo], obs_dim: int) -> None:
+    """The core trainer's check of annotated demos: every demo's states are ``obs_dim`` wide."""
+    for demo in demos:
+        width = demo.arrays()[0].shape[1]
+        if width != obs_dim:
+            raise ShapeError(
+                f"annotated demo states have width {width} but the trainer's obs_dim is {obs_dim}"
+            )
+
+
 def check_same_len(n: int, others: Sequence[tuple[str, int]]) -> None:
     """Raise ShapeError when any named length differs from ``n`` (the rows of ``obs``)."""
     for name, length in others:

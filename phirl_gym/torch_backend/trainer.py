@@ -1,12 +1,16 @@
-"""``TorchTrainer``: the ``"torch"`` backend of :class:`phirl_gym.Trainer`.
+"""``TorchTrainer``: the ``"torch"`` backend of :class:`phirl_gym.Trainer`, a second implementation of it.
 
-The math (normaliser, discriminator and shaping losses, Adam) runs in torch on ``config.device``;
-everything else is kept in a Rust core trainer, ``core``, so that it exists once: config validation, the
-initial weights (a torch trainer starts from the Rust core's initialisation for the same seed), the
-annotated demos and their validation, the RNG that draws minibatches and demos (so both backends draw the
-same ones), and the file format (saving writes the torch state into ``core`` and lets it save; loading is
-the core's load read back into torch). Only the net, its normaliser and the Adam states live in torch;
-``core``'s copies of them are refreshed when a snapshot, a file or a state dict is asked for.
+Its state lives in torch on ``config.device``: the net, its normaliser, both Adam states and the annotated
+demos (packed once). What must be the core's to be the same in both backends comes from the core's own
+pieces, not from a core trainer it keeps:
+
+- its draws (the demos of each shaping step, the rows of each minibatch) are a :class:`~phirl_gym._core.
+  Sampler`, the one the Rust trainer draws from, so the same seed draws the same demos and minibatches;
+- a fresh trainer starts from the core's checks of the config and the core's initial weights for the seed
+  (read off a core trainer built for that and dropped);
+- files are the core's format, written and read by the core (through a core trainer built from this
+  state for the purpose), and so is a :meth:`reward_net` snapshot;
+- its input checks are :mod:`phirl_gym.torch_backend.inputs`', which raise the core's errors.
 """
 
 from __future__ import annotations
@@ -78,17 +82,18 @@ class TorchTrainer:
     ) -> None:
         config = dataclasses.replace(TrainerConfig() if config is None else config, backend="torch")
         device = torch_device(config.device)
-        self._setup(_core.Trainer(obs_dim, config, obs_keys), config, device, dtype)
+        fresh = _core.Trainer(obs_dim, config, obs_keys)  # the core's checks and initial weights
+        self._setup(fresh, config, device, dtype)
 
     @classmethod
     def from_core(
         cls, core: _core.Trainer, device: str | None = None, dtype: torch.dtype = torch.float32
     ) -> TorchTrainer:
-        """A torch trainer continuing a core trainer (weights, moments, normaliser, RNG and rounds).
+        """A torch trainer continuing a core trainer (weights, moments, normaliser, draws and rounds).
 
         Args:
             core: The trainer to continue, holding no annotated demos (as :meth:`_core.Trainer.load`
-                returns it); the torch trainer takes it over (do not use it afterwards).
+                returns it); its state is copied, and it is not kept.
             device: Where to compute (default: the ``device`` of ``core.config``).
             dtype: See the class docstring.
 
@@ -129,9 +134,11 @@ class TorchTrainer:
     def _setup(
         self, core: _core.Trainer, config: TrainerConfig, device: torch.device, dtype: torch.dtype
     ) -> None:
-        self.core = core
+        """Take ``core``'s state (weights, moments, normaliser, draws, rounds, range, threshold)."""
         self._config = config
         self.device = device
+        snapshot = core.reward_net()
+        self._obs_keys = snapshot.obs_keys
         self.net = TorchRewardNet(
             core.obs_dim, config.hidden, config.gamma, config.level_weight, dtype, device
         )
@@ -140,8 +147,12 @@ class TorchTrainer:
             "disc_adam": self._new_adam(reward, potential, config.disc_lr, 0.0),
             "shape_adam": self._new_adam(reward, potential, config.shape_lr, config.potential_decay),
         }
-        self._load_core_state()
-        self._level_anchors: tuple[_F32, _F32] | None = None
+        self._load_state(core.state_dict(), core.adam_steps)
+        self._sampler = core.sampler
+        self._demo_range = core.demo_range
+        self._level_anchors: tuple[_F32, _F32] | None = core.level_anchors
+        # a file's threshold without anchors is fixed (a net saved before anchors were kept)
+        self._fixed_threshold = None if self._level_anchors is not None else core.level_threshold
         self._n_rounds = core.n_rounds
         self._demos = DemoBank(core.obs_dim, config.progress_scale, config.success_threshold, device, dtype)
 
@@ -176,7 +187,7 @@ class TorchTrainer:
     @property
     def n_annotated(self) -> int:
         """Number of annotated demos held (the dataset's and the online ones)."""
-        return self.core.n_annotated
+        return len(self._demos)
 
     @property
     def n_rounds(self) -> int:
@@ -197,7 +208,7 @@ class TorchTrainer:
             ShapeError: A demo's state width is not ``obs_dim`` (then no demo is added).
         """
         demos = list(demos)
-        self.core.add_annotated_demos(demos, online)
+        inputs.check_demo_widths(demos, self.obs_dim)
         self._demos.add(demos, online)
 
     # ---------------------------------------------------------------------------------- discriminator
@@ -266,7 +277,9 @@ class TorchTrainer:
             InvalidValueError: No annotated demos, an index out of range, or a non-finite loss.
         """
         if demo_indices is None:
-            indices = self.core.sample_demo_indices()  # empty without demos: `_shaping` names the error
+            n_data, n_online = self._demos.counts
+            # empty without demos: `_shaping` names the error
+            indices = self._sampler.demo_indices(n_data, n_online, self._config.demos_per_step)
         else:
             indices = inputs.demo_indices(demo_indices)
         losses = self._shaping(indices)
@@ -318,7 +331,8 @@ class TorchTrainer:
     def train_round(self, expert: _core.Transitions, policy: _core.Transitions) -> dict[str, float]:
         """``n_disc`` discriminator steps on minibatches, then ``n_shape`` shaping steps; mean metrics.
 
-        Minibatches and demos are drawn by the core's RNG exactly as the Rust backend draws them.
+        Minibatches and demos are drawn by the core's :class:`~phirl_gym._core.Sampler`, as the Rust
+        backend draws them.
 
         Raises:
             ShapeError: A batch's width is not ``obs_dim``.
@@ -331,8 +345,8 @@ class TorchTrainer:
             raise InvalidValueError("shaping weights are non-zero but no annotated demos were added")
         totals: dict[str, torch.Tensor | float] = {}
         for _ in range(config.n_disc):
-            e_rows = self.core.sample_minibatch_indices(len(e))
-            p_rows = self.core.sample_minibatch_indices(len(p))
+            e_rows = self._sampler.minibatch_indices(len(e), config.disc_batch_size)
+            p_rows = self._sampler.minibatch_indices(len(p), config.disc_batch_size)
             _accumulate(totals, self._discriminator_step(e.select(e_rows), p.select(p_rows)), config.n_disc)
         n_shape = config.n_shape if shaping else 0
         self._shaping_steps(n_shape, totals)
@@ -363,26 +377,30 @@ class TorchTrainer:
 
     @property
     def demo_range(self) -> tuple[_F32, _F32] | None:
-        """Per-dimension ``(low, high)`` of the demonstrations' states, or None (kept by the core)."""
-        return self.core.demo_range
+        """Per-dimension ``(low, high)`` of the demonstrations' states, or None."""
+        return None if self._demo_range is None else (self._demo_range[0].copy(), self._demo_range[1].copy())
 
     def set_demo_range(self, states: npt.ArrayLike) -> None:
         """Set :attr:`demo_range` to the per-dimension min and max of ``states`` ``(N, obs_dim)``."""
-        self.core.set_demo_range(states)
+        x = inputs.range_states(states, "states", self.obs_dim)
+        self._demo_range = (x.min(axis=0), x.max(axis=0))
 
     def set_level_anchors(self, start: npt.ArrayLike, end: npt.ArrayLike) -> None:
-        """Anchor ``f_neg_top``'s threshold (the core checks the anchors and keeps them for snapshots)."""
-        self.core.set_level_anchors(start, end)
-        self._level_anchors = (np.asarray(start, np.float32), np.asarray(end, np.float32))
+        """Anchor ``f_neg_top``'s threshold at ``level_from`` of the way from ``start``'s to ``end``'s."""
+        self._level_anchors = (
+            inputs.anchor_states(start, "start", self.obs_dim),
+            inputs.anchor_states(end, "end", self.obs_dim),
+        )
+        self._fixed_threshold = None
 
     @property
     def level_threshold(self) -> float | None:
         """``level_from`` of the way between the anchors' mean clipped potentials.
 
-        Without anchors, the core's value: a loaded file's, or None.
+        Without anchors: a loaded file's fixed threshold, or None.
         """
         if self._level_anchors is None:
-            return self.core.level_threshold
+            return self._fixed_threshold
         start, end = (float(self.clipped_potential(states).mean()) for states in self._level_anchors)
         return start + self._config.level_from * (end - start)
 
@@ -420,8 +438,7 @@ class TorchTrainer:
 
     def reward_net(self) -> _core.RewardNet:
         """A frozen snapshot of the current net as a Rust :class:`~phirl_gym.RewardNet`."""
-        self._store_in_core()
-        return self.core.reward_net()
+        return self._as_core().reward_net()
 
     # ----------------------------------------------------------------------------------- state, files
 
@@ -439,18 +456,25 @@ class TorchTrainer:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the whole trainer state atomically, in the core's format (the core writes it)."""
-        self._store_in_core()
-        self.core.save(path)
+        self._as_core().save(path)
 
-    def _store_in_core(self) -> None:
-        """Copy the torch state into ``core``, whose snapshot and files are then up to date."""
-        self.core.load_state_dict(self.state_dict(), self.adam_steps, self._n_rounds)
+    def _as_core(self) -> _core.Trainer:
+        """A core trainer holding this state (no demos): the core's file writer and snapshot."""
+        core = _core.Trainer(self.obs_dim, self._config, self._obs_keys)
+        core.load_state_dict(self.state_dict(), self.adam_steps, self._n_rounds)
+        core.set_sampler(self._sampler)
+        if self._demo_range is not None:
+            core.set_demo_range(np.stack(self._demo_range))
+        if self._level_anchors is not None:
+            core.set_level_anchors(*self._level_anchors)
+        elif self._fixed_threshold is not None:
+            core.set_fixed_level_threshold(self._fixed_threshold)
+        return core
 
-    def _load_core_state(self) -> None:
-        """Copy ``core``'s net, normaliser and Adam states into torch."""
-        state = self.core.state_dict()
+    def _load_state(self, state: dict[str, npt.NDArray[np.floating]], adam_steps: tuple[int, int]) -> None:
+        """Load a core state dict (net, normaliser and Adam states) into torch."""
         self.net.load_arrays(state)
-        for prefix, steps in zip(_OPTIMIZERS, self.core.adam_steps, strict=True):
+        for prefix, steps in zip(_OPTIMIZERS, adam_steps, strict=True):
             optimizer = self._adam[prefix]
             saved = optimizer.state_dict()
             saved["state"] = {
