@@ -35,17 +35,27 @@ from phirl_gym.wrappers import ACTION_KEY, PHIRLVecReward, RecordingVecEnv, rewa
 
 
 @dataclass
-class PHIRL:
-    """A run's learned reward: its config, demonstrations, trainer and the demos BC clones.
+class _DemoSide:
+    """What every SAC method's side holds: its config, its demonstrations and the ones BC clones."""
+
+    config: RunConfig
+    demos: Demonstrations
+    cloned: ExpertData
+    """The demonstration transitions BC clones and keeps (``bc_demos``)."""
+
+    def prepare(self, model: BaseAlgorithm, fresh: bool) -> bc.BCTerm | None:
+        """Demos in a fresh model's buffer and its clone; for SAC the BC term (returned, to checkpoint)."""
+        return prepare_model(self.config, self.demos, self.cloned, model, fresh)
+
+
+@dataclass
+class PHIRL(_DemoSide):
+    """A run's learned reward: its config, demonstrations, the demos BC clones, and its trainer.
 
     Build one with :meth:`build`.
     """
 
-    config: RunConfig
-    demos: Demonstrations
     trainer: Trainer
-    cloned: ExpertData
-    """The demonstration transitions BC clones and keeps (``bc_demos``)."""
 
     @classmethod
     def build(cls, config: RunConfig, run_dir: Path, saved_trainer: Path | None = None) -> PHIRL:
@@ -60,7 +70,8 @@ class PHIRL:
             ConfigError: A resumed run's ``bc_demos.json`` is missing or unreadable.
         """
         demos = load_run_demos(config, config.data.annotations if config.method == "phirl" else None)
-        online = _online_demos(config, demos, **demo_load_kwargs(config))
+        load = demo_load_kwargs(config)
+        online = _online_demos(config, demos, **load)
         fresh = saved_trainer is None
         trainer = _new_trainer(config, demos) if saved_trainer is None else Trainer.load(saved_trainer)
         if config.reward.kind == "f_neg_top":
@@ -70,8 +81,7 @@ class PHIRL:
             trainer.add_annotated_demos(online, online=True)
         if fresh and config.demos.shape_warmup > 0 and config.method == "phirl":  # others: for a ranking
             trainer.warm_up(config.demos.shape_warmup)
-        cloned = cloned_demos(config, run_dir, demos, trainer, fresh, demo_load_kwargs(config))
-        return cls(config, demos, trainer, cloned)
+        return cls(config, demos, cloned_demos(config, run_dir, demos, trainer, fresh, load), trainer)
 
     def reward_env(self, venv: VecEnv) -> PHIRLVecReward:
         """``venv`` paying the run's reward (``RunConfig.reward.kind``) of the live trainer."""
@@ -90,22 +100,15 @@ class PHIRL:
             return OnlineAnnotationCallback(self.config, self.trainer)
         return None
 
-    def prepare(self, model: BaseAlgorithm, fresh: bool) -> bc.BCTerm | None:
-        """Demos in a fresh model's buffer and its clone; for SAC the BC term (returned, to checkpoint)."""
-        return prepare_model(self.config, self.demos, self.cloned, model, fresh)
-
 
 @dataclass
-class EnvReward:
+class EnvReward(_DemoSide):
     """The SAC baselines' side (methods ``dense`` and ``sparse``): the env's own reward, the demos' use.
 
     No trainer and no rounds: the env records its steps for ``metrics.csv``, and SAC samples the
     rewards its buffer stored (the demos' recorded ones; for ``sparse`` their success reward).
     """
 
-    config: RunConfig
-    demos: Demonstrations
-    cloned: ExpertData
     trainer: None = None
 
     @classmethod
@@ -130,10 +133,6 @@ class EnvReward:
     def online_step(self) -> None:
         """No online step: there is no reward to label for."""
         return None
-
-    def prepare(self, model: BaseAlgorithm, fresh: bool) -> bc.BCTerm | None:
-        """Demos in a fresh model's buffer and its clone; the BC term (returned, to checkpoint)."""
-        return prepare_model(self.config, self.demos, self.cloned, model, fresh)
 
 
 def round_callback(config: RunConfig, trainer: Any, expert: ExpertData) -> PHIRLCallback:

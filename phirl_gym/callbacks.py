@@ -287,8 +287,7 @@ class SACPHIRLCallback(PHIRLCallback):
         reward_rate: float = 1.0,
     ) -> None:
         super().__init__(trainer, expert, log_pi, seed, verbose, log_pi_floor, reward_rate)
-        self.update_every, self.policy_window = update_every, policy_window
-        self._last_round_step = 0
+        self.every, self.policy_window = update_every, policy_window
 
     def _init_callback(self) -> None:
         super()._init_callback()
@@ -304,13 +303,11 @@ class SACPHIRLCallback(PHIRLCallback):
             )
         buffer.reward_source = self.policy_reward
 
-    def _on_step(self) -> bool:
-        due = self.num_timesteps - self._last_round_step >= self.update_every
-        if due and self.model.replay_buffer.n_policy_rows() > 0:
-            self._round()
-        return True
+    def _ready(self) -> bool:
+        return self.model.replay_buffer.n_policy_rows() > 0
 
-    def _round(self) -> None:
+    def _row(self) -> None:
+        """One PHIRL round on the buffer's recent policy transitions, logged as a row."""
         obs, next_obs, actions, terminated = self.model.replay_buffer.recent_policy_transitions(
             self.policy_window
         )
@@ -323,17 +320,7 @@ class SACPHIRLCallback(PHIRLCallback):
         self._follow_trainer()
         self.model.replay_buffer.reward_source = self.policy_reward
         stats = self._bookkeeping(self.venv.pop_records())
-        self._last_round_step = self.num_timesteps
         self._log({**metrics, **stats})
-
-    def state(self) -> dict[str, Any]:
-        """:meth:`PHIRLCallback.state` and the step of the last round."""
-        return {**super().state(), "last_round_step": self._last_round_step}
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state`."""
-        super().load_state(state)
-        self._last_round_step = int(state["last_round_step"])
 
 
 __all__ = [

@@ -198,7 +198,7 @@ class RunConfig:
             fill["hold_success"] = not fill.get("terminate_on_success", given["terminate_on_success"])
         if self.method != "phirl":  # no reward to label for: one grid can set the step for every method
             fill["online_every"] = 0
-        fill.update(self._resolved_demo_choice(fill))
+        fill.update(self._resolved_demo_choice(given, fill))
         if given["disc_log_pi_floor"] == -math.inf:
             fill["disc_log_pi_floor"] = None  # unbounded
         if self.method == "bc" and not given["bc_steps"]:
@@ -217,15 +217,16 @@ class RunConfig:
             }
         )
 
-    def _resolved_demo_choice(self, fill: dict[str, Any]) -> dict[str, Any]:
-        """``bc_demos`` with the ``shape_warmup`` and ``bc_keep`` it implies, over the defaults in ``fill``.
+    def _resolved_demo_choice(self, given: dict[str, Any], fill: dict[str, Any]) -> dict[str, Any]:
+        """``bc_demos`` with the ``shape_warmup`` and ``bc_keep`` it implies.
+
+        ``given`` is this config by flat name (:meth:`flat`), ``fill`` the defaults resolved so far.
 
         PHIRL always keeps its warm-up (its reward's); another method warms a reward up only for a
         ``ranked`` clone. Only ``shortest`` and ``ranked`` keep a share of the demos. Without ``bc_demos``,
         PHIRL ranks them where a warm-up, a clone and ``bc_keep`` below 1 meet (Lift's default), BC alone
         where ``shape_warmup`` and ``bc_keep`` are both given, and the other methods clone every demo.
         """
-        given = self.flat()
         merged = {**given, **fill}
         clones = bool(merged["bc_steps"] or merged["bc_weight"]) or self.method == "bc"
         choice, out = given["bc_demos"], {}

@@ -2,7 +2,8 @@
 
 :class:`TrainingStatsCallback` reads the steps a :class:`~phirl_gym.wrappers.RecordingVecEnv` kept. On
 its own (the SAC baselines on the env's reward, methods ``dense`` and ``sparse``) it writes a row every
-``every`` env steps; the PHIRL callbacks extend it and write a row per round, with the round's metrics.
+``every`` env steps; the PHIRL callbacks extend it and write a row per round, with the round's metrics
+(SAC's rounds are its rows, every ``every`` env steps).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ class TrainingStatsCallback(BaseCallback):
     """Training success over the last 100 episodes and the reward means since the last row.
 
     Args:
-        every: Env steps between rows; None: only when a subclass logs (a PHIRL round).
+        every: Env steps between rows (SAC's PHIRL rounds: between rounds, each a row); None: only when a
+            subclass logs (PPO's rounds, one per rollout).
         verbose: SB3 verbosity.
     """
 
@@ -46,10 +48,19 @@ class TrainingStatsCallback(BaseCallback):
         self.venv = env
 
     def _on_step(self) -> bool:
-        if self.every is not None and self.num_timesteps - self._last_row_step >= self.every:
+        due = self.every is not None and self.num_timesteps - self._last_row_step >= self.every
+        if due and self._ready():
+            self._row()
             self._last_row_step = self.num_timesteps
-            self._log(self._bookkeeping(self.venv.pop_records()))
         return True
+
+    def _ready(self) -> bool:
+        """Whether a due row can be written now (a subclass may wait for its data)."""
+        return True
+
+    def _row(self) -> None:
+        """Write the due row: the training stats since the last one (a PHIRL round writes its own)."""
+        self._log(self._bookkeeping(self.venv.pop_records()))
 
     def _bookkeeping(self, records: list[StepRecord]) -> dict[str, float]:
         """Episode success flags and reward means over these steps."""
