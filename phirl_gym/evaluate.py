@@ -27,6 +27,7 @@ from phirl_gym.data import atomic_path
 from phirl_gym.errors import ConfigError
 from phirl_gym.presets import preset
 from phirl_gym.run_files import ACTOR_FILE, read_run_config, run_choice
+from phirl_gym.sac import DemoSAC
 from phirl_gym.settings import choices
 
 
@@ -177,7 +178,7 @@ def _load_policy(run_dir: Path, config: dict[str, Any], algo_name: str, env: gym
     if algo_name != "sac" or not actor_path.exists():
         raise ConfigError(f"{run_dir}: no policy.zip (has the run finished?)")
     kwargs = config.get("algo_kwargs") or {}
-    model = SAC("MlpPolicy", env, buffer_size=1, policy_kwargs=kwargs.get("policy_kwargs"), device="cpu")
+    model = DemoSAC("MlpPolicy", env, buffer_size=1, policy_kwargs=kwargs.get("policy_kwargs"), device="cpu")
     try:
         model.actor.load_state_dict(load_file(actor_path))
     except (OSError, RuntimeError, SafetensorError) as err:

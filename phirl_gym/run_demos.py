@@ -64,9 +64,12 @@ def prepare_model(
         if config.demos.in_replay:
             model.replay_buffer.add_expert(demos.expert)  # type: ignore[union-attr]
         if config.demos.bc_steps > 0:
-            bc.clone(model, cloned, config.demos.bc_steps, seed=config.seed)
+            bc.clone(model, cloned, config.demos.bc_steps, seed=config.seed, std=config.demos.bc_std)
     if isinstance(model, DemoSAC) and config.demos.bc_weight > 0:
-        term = bc.BCTerm(model, cloned, config.demos.bc_weight, config.demos.bc_q_filter, seed=config.seed)
+        demo = config.demos
+        term = bc.BCTerm(
+            model, cloned, demo.bc_weight, demo.bc_q_filter, seed=config.seed, q_scale=demo.bc_q_scale
+        )
         model.use_bc_term(term)
         return term
     return None

@@ -145,6 +145,14 @@ class DemoSettings:
     """SAC with ``bc_weight``: count a demo's error only where the critic values the demo's action above
     the actor's (the Q filter of Nair et al., 2018): the learned reward, through the critic, decides
     which demo actions the actor keeps."""
+    bc_q_scale: bool = False
+    """SAC with ``bc_weight``: weight the BC term per unit of the critic's mean ``|Q(s, π(s))|`` on the
+    demo batch (TD3+BC's normalisation, its ``α`` being ``1 / bc_weight``: 2.5 is a weight of 0.4), so
+    that it keeps its weight against SAC's Q term as the learned reward's scale moves."""
+    bc_std: float = 0.1
+    """SAC with ``bc_steps``, and BC alone: the std (before the tanh) the clone's policy is fitted to, with
+    which the cloned actor explores. 0.1 is about what SAC's default target entropy of ``-dim(A)`` asks
+    for (a Gaussian's entropy is ``-1`` per dimension at ``σ ≈ 0.09``)."""
     bc_keep: float | None = None
     """PHIRL with ``shape_warmup``, SAC with ``bc_steps`` or ``bc_weight``: clone (and keep with the BC
     term) only this share of the demos, those the warmed-up potential sees gain the most progress per

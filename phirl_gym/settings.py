@@ -365,7 +365,14 @@ class RunConfig:
         if resolved["method"] in ("bc", *ENV_REWARD_METHODS) and resolved["algo"] != "sac":
             raise ConfigError(f"method {resolved['method']}: a SAC baseline; set algo sac")
         _from_flat(resolved).sac_schedule()
-        for name in ("bc_steps", "bc_weight", "bc_q_filter", "critic_warmup_steps", "demo_batch_fraction"):
+        for name in (
+            "bc_steps",
+            "bc_weight",
+            "bc_q_filter",
+            "bc_q_scale",
+            "critic_warmup_steps",
+            "demo_batch_fraction",
+        ):
             if resolved[name] and resolved["algo"] != "sac":
                 raise ConfigError(f"{name}: only SAC's actor and replay buffer take demos this way")
         keep = resolved["bc_keep"]
@@ -391,8 +398,11 @@ class RunConfig:
                 "bc_demos: ranked ranks the demos by PHIRL's reward after its progress warm-up; "
                 "set shape_warmup above 0"
             )
-        if resolved["bc_q_filter"] and not resolved["bc_weight"]:
-            raise ConfigError("bc_q_filter: filters the BC term; set bc_weight above 0")
+        for name, job in (("bc_q_filter", "filters"), ("bc_q_scale", "scales")):
+            if resolved[name] and not resolved["bc_weight"]:
+                raise ConfigError(f"{name}: {job} the BC term; set bc_weight above 0")
+        if not 0.0 < resolved["bc_std"] < 1.0:
+            raise ConfigError(f"bc_std must be a number in (0, 1), got {resolved['bc_std']!r}")
         if resolved["demo_batch_fraction"] and not resolved["expert_in_replay"]:
             raise ConfigError("demo_batch_fraction: needs the demos in the replay buffer (expert_in_replay)")
         if resolved["overlap_updates"] and not (resolved["algo"] == "sac" and resolved["subproc_envs"]):

@@ -224,9 +224,9 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
     demos = load_demonstrations(config.env_id, config.data.dataset, None, config.data.filter_key)
     cloned = cloned_demos(config, run_dir, demos, None, fresh=True, load={})
     env = make_eval_env(config)
-    model = SAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
+    model = DemoSAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
     start = time.perf_counter()
-    bc.clone(model, cloned, config.demos.bc_steps, seed=config.seed)
+    bc.clone(model, cloned, config.demos.bc_steps, seed=config.seed, std=config.demos.bc_std)
     result = evaluate_policy(model, env, config.eval.episodes, seed=config.seed + EVAL_SEED_OFFSET)
     env.close()
     row = {

@@ -70,6 +70,26 @@ def test_the_q_filter_follows_only_the_demo_actions_the_critic_values_above_the_
     assert kept["large"] > 0.8 and errors["large"] < 0.5
 
 
+def _bc_gradients(weight, q_scale, q_value):
+    """The actor's gradients after one BC term step under a critic that values every action ``q_value``."""
+    model, expert = DemoSAC("MlpPolicy", ENV, seed=0), demos()
+    model.critic.forward = lambda obs, actions: (torch.full((len(obs), 1), q_value),) * 2
+    term = BCTerm(model, expert, weight, seed=0, q_scale=q_scale)
+    model.actor.optimizer.zero_grad()
+    term.add_gradient()
+    return [p.grad.clone() for p in model.actor.parameters() if p.grad is not None], term
+
+
+def test_the_q_scaled_bc_weight_is_the_weight_times_the_critic_s_mean_absolute_value():
+    scaled, term = _bc_gradients(0.4, q_scale=True, q_value=-25.0)
+    assert term.last_weight == pytest.approx(10.0)
+    plain, _ = _bc_gradients(10.0, q_scale=False, q_value=-25.0)  # the same demo batch, weight 10
+    for a, b in zip(scaled, plain, strict=True):
+        torch.testing.assert_close(a, b)
+    unscaled, term = _bc_gradients(0.4, q_scale=False, q_value=-25.0)
+    assert term.last_weight == 0.4 and not torch.allclose(unscaled[0], plain[0])
+
+
 def test_demo_sac_with_nothing_added_trains_exactly_as_sb3_s_sac():
     models = []
     for cls in (SAC, DemoSAC):  # each built and trained in turn: both seed torch's global RNG when built
@@ -153,6 +173,10 @@ def test_a_cloned_actor_explores_with_the_clone_s_std_not_sb3_s_initial_one():
     with torch.no_grad():
         _, log_std, _ = model.actor.get_action_dist_params(torch.as_tensor(expert.obs))
     np.testing.assert_allclose(log_std.exp().numpy(), CLONE_STD, rtol=0.2)
+    clone(model, expert, steps=1500, seed=0, std=0.3)  # a run's bc_std
+    with torch.no_grad():
+        _, log_std, _ = model.actor.get_action_dist_params(torch.as_tensor(expert.obs))
+    np.testing.assert_allclose(log_std.exp().numpy(), 0.3, rtol=0.2)
 
 
 def test_a_dense_run_leaves_no_reward_to_rank_and_its_sweep_cell_finishes(tiny_data, tmp_path):
