@@ -32,6 +32,7 @@ from stable_baselines3 import SAC
 from phirl_gym._core import Trainer
 from phirl_gym.errors import DatasetError
 from phirl_gym.expert import Demonstrations, ExpertData
+from phirl_gym.sac_policy import min_q
 from phirl_gym.setting_groups import DemoSettings
 
 #: The std (before the tanh) a cloned actor explores with, unless the run sets ``bc_std``.
@@ -46,11 +47,6 @@ def _fit(
     std_error = torch.mean((log_std - math.log(std)) ** 2)
     action = torch.tanh(mean)
     return action, torch.mean((action - actions) ** 2, dim=1), std_error
-
-
-def _q(model: SAC, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """The critic's value of each action: the minimum over its Q-networks, as SAC's actor loss uses."""
-    return torch.min(torch.cat(model.critic(obs, actions), dim=1), dim=1).values
 
 
 class _DemoBatches:
@@ -80,7 +76,8 @@ def clone(
     """Fit ``model``'s actor to the demos for ``steps`` Adam steps; returns the action's MSE every 1000.
 
     The actor's std (before the tanh) is fitted to ``std`` everywhere. The actor's own optimiser is left
-    as it was (a separate Adam does the cloning).
+    as it was (a separate Adam does the cloning). A policy that keeps the clone to propose its actions
+    (``policy_kwargs.clone_choice``) keeps this one.
     """
     batches = _DemoBatches(model, expert, batch_size, seed)
     optimizer = torch.optim.Adam(model.actor.parameters(), lr=lr)
@@ -95,6 +92,8 @@ def clone(
         if step % 1000 == 0 or step == steps - 1:
             losses.append(loss.item())
     model.actor.set_training_mode(False)
+    if getattr(model.policy, "clone_actor", None) is not None:
+        model.policy.keep_clone()
     return losses
 
 
@@ -140,9 +139,9 @@ class BCTerm:
         weight, kept = self.weight, None
         if self.q_filter or self.q_scale:
             with torch.no_grad():  # the filter and the scale are read off the critic, not trained through
-                q_actor = _q(self.model, obs, action)
+                q_actor = min_q(self.model.critic, obs, action)[:, 0]
                 if self.q_filter:
-                    kept = (_q(self.model, obs, actions) > q_actor).float()
+                    kept = (min_q(self.model.critic, obs, actions)[:, 0] > q_actor).float()
                 if self.q_scale:
                     weight = self.weight * q_actor.abs().mean().item()
         if kept is not None:

@@ -18,6 +18,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from scipy import stats
@@ -180,16 +181,46 @@ def _load_policy(run_dir: Path, config: dict[str, Any], algo_name: str, env: gym
     kwargs = config.get("algo_kwargs") or {}
     model = DemoSAC("MlpPolicy", env, buffer_size=1, policy_kwargs=kwargs.get("policy_kwargs"), device="cpu")
     try:
-        model.actor.load_state_dict(load_file(actor_path))
+        state = load_file(actor_path)
+        for name, module in _acting_parts(model).items():
+            prefix = f"{name}." if name else ""
+            module.load_state_dict(
+                {k[len(prefix) :]: v for k, v in state.items() if _part_of(k, name, prefix)}
+            )
     except (OSError, RuntimeError, SafetensorError) as err:
         raise ConfigError(f"{actor_path}: not this run's actor ({str(err).splitlines()[0]})") from None
     return model
 
 
+def _acting_parts(model: SAC) -> dict[str, torch.nn.Module]:
+    """What the final policy acts with: the actor; with the clone's proposals also the clone and critic."""
+    parts: dict[str, torch.nn.Module] = {"": model.actor}
+    clone = getattr(model.policy, "clone_actor", None)
+    if clone is not None:
+        parts.update({"clone_actor": clone, "critic": model.critic})
+    return parts
+
+
+def _part_of(key: str, name: str, prefix: str) -> bool:
+    """Whether a key of the actor file belongs to the part ``name`` (the actor's keys have no prefix)."""
+    if name:
+        return key.startswith(prefix)
+    return not key.startswith(("clone_actor.", "critic."))
+
+
 def save_actor(model: SAC, path: Path) -> None:
-    """Write SAC's actor weights to ``path`` (safetensors), atomically."""
+    """Write what SAC's final policy acts with to ``path`` (safetensors), atomically.
+
+    That is the actor's weights; a policy that lets the critic choose the clone's action
+    (``policy_kwargs.clone_choice``) also writes the clone's (``clone_actor.*``) and the critic's
+    (``critic.*``).
+    """
+    tensors = {}
+    for name, module in _acting_parts(model).items():
+        prefix = f"{name}." if name else ""
+        tensors.update({prefix + k: v.detach().contiguous() for k, v in module.state_dict().items()})
     with atomic_path(path) as tmp:
-        save_file({k: v.detach().contiguous() for k, v in model.actor.state_dict().items()}, str(tmp))
+        save_file(tensors, str(tmp))
 
 
 def two_proportion_test(successes_a: int, n_a: int, successes_b: int, n_b: int) -> tuple[float, float]:

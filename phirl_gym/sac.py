@@ -1,6 +1,6 @@
 """SB3's SAC, subclassed for learning from demonstrations: a BC term, a critic warm-up, overlapped updates.
 
-:class:`DemoSAC` is SAC with four additions, each off unless asked for:
+:class:`DemoSAC` is SAC with these additions, each off unless asked for:
 
 - a BC term (:class:`~phirl_gym.bc.BCTerm`, :meth:`DemoSAC.use_bc_term`): its gradient joins every actor
   update just before the actor's optimiser steps (a step pre-hook of torch's optimiser, registered when
@@ -9,9 +9,10 @@
   gradient steps its actor does not learn, so the critic learns the clone's values first;
 - overlapped updates: when the model's env stack holds a :class:`~phirl_gym.overlap.TrainWhileStepping`,
   the gradient steps SB3's schedule asks for after an env step run while the envs simulate the next one;
-- LayerNorm critics (``policy_kwargs={"critic_layer_norm": True}``, :class:`DemoSACPolicy`): a LayerNorm
-  after every hidden layer of each Q-network, as RLPD's critics, which keeps their values from running
-  away off the data's actions.
+- its policy, :class:`~phirl_gym.sac_policy.DemoSACPolicy` (``"MlpPolicy"``): LayerNorm critics, and
+  the clone proposing actions beside the actor's (``policy_kwargs``);
+- an ensemble's random subset in the TD target (``critic_subset``) and the clone's proposals there too:
+  the gradient steps of :mod:`phirl_gym.sac_update`, which are SB3's ``SAC.train`` otherwise.
 
 The model saves and loads as SB3's SAC does (``actor_hold`` with it); the BC term, which holds the demos,
 is not saved: a resumed run attaches its own.
@@ -22,61 +23,14 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from stable_baselines3 import SAC
-from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
-from stable_baselines3.common.preprocessing import get_action_dim
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import unwrap_vec_wrapper
-from stable_baselines3.sac.policies import SACPolicy
-from torch import nn
 
 from phirl_gym.bc import BCTerm
 from phirl_gym.errors import ConfigError
 from phirl_gym.overlap import TrainWhileStepping
-
-
-class LayerNormCritic(ContinuousCritic):
-    """SB3's SAC critic with a LayerNorm after every hidden linear layer of each Q-network."""
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        net_arch, activation_fn = kwargs["net_arch"], kwargs.get("activation_fn", nn.ReLU)
-        in_dim = kwargs["features_dim"] + get_action_dim(self.action_space)
-        self.q_networks = []
-        for idx in range(self.n_critics):
-            layers = create_mlp(in_dim, 1, net_arch, activation_fn, post_linear_modules=[nn.LayerNorm])
-            q_net = nn.Sequential(*layers)
-            self.add_module(f"qf{idx}", q_net)  # replaces the plain network of that name
-            self.q_networks.append(q_net)
-
-
-class DemoSACPolicy(SACPolicy):
-    """SAC's MLP policy, with LayerNorm critics when ``critic_layer_norm`` is set.
-
-    Args:
-        *args: SACPolicy's.
-        critic_layer_norm: Build the critic (and its target) as :class:`LayerNormCritic`.
-        **kwargs: SACPolicy's.
-
-    Raises:
-        ConfigError: ``critic_layer_norm`` is not a bool.
-    """
-
-    def __init__(self, *args: Any, critic_layer_norm: bool = False, **kwargs: Any) -> None:
-        if not isinstance(critic_layer_norm, bool):
-            flag = "algo_kwargs.policy_kwargs.critic_layer_norm"
-            raise ConfigError(f"{flag} must be true or false, got {critic_layer_norm!r}")
-        self.critic_layer_norm = critic_layer_norm
-        super().__init__(*args, **kwargs)
-
-    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
-        """SAC's critic, or with ``critic_layer_norm`` a :class:`LayerNormCritic` of the same shape."""
-        if not self.critic_layer_norm:
-            return super().make_critic(features_extractor)
-        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
-        return LayerNormCritic(**critic_kwargs).to(self.device)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "critic_layer_norm": self.critic_layer_norm}
+from phirl_gym.sac_policy import DemoSACPolicy
+from phirl_gym.sac_update import Changes, train_steps
 
 
 class DemoSAC(SAC):
@@ -86,19 +40,30 @@ class DemoSAC(SAC):
         *args: SAC's.
         actor_hold: Gradient steps during which the actor does not learn (0: none). SB3 counts its
             gradient steps once per :meth:`train` call, so the hold ends at that granularity.
+        critic_subset: The TD target's minimum is over a random subset of this many of the
+            ``policy_kwargs.n_critics`` target critics, and the actor follows their mean (None: SAC's
+            minimum over all, for both).
         **kwargs: SAC's.
+
+    Raises:
+        ConfigError: ``critic_subset`` is not a whole number from 1 to the number of critics.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**SAC.policy_aliases, "MlpPolicy": DemoSACPolicy}
 
-    def __init__(self, *args: Any, actor_hold: int = 0, **kwargs: Any) -> None:
-        self.actor_hold = actor_hold
+    policy: DemoSACPolicy
+
+    def __init__(
+        self, *args: Any, actor_hold: int = 0, critic_subset: int | None = None, **kwargs: Any
+    ) -> None:
+        self.actor_hold, self.critic_subset = actor_hold, critic_subset
         self.bc_term: BCTerm | None = None
         self._due: tuple[int, int] | None = None
         super().__init__(*args, **kwargs)
 
     def _setup_model(self) -> None:
         super()._setup_model()
+        self._check_critic_subset()
         self.actor.optimizer.register_step_pre_hook(self._before_actor_step)
         stepper = unwrap_vec_wrapper(self.env, TrainWhileStepping) if self.env is not None else None
         self._due = None
@@ -115,6 +80,20 @@ class DemoSAC(SAC):
     def use_bc_term(self, term: BCTerm | None) -> None:
         """Add ``term``'s gradient to every actor update from now on (``None``: no BC term)."""
         self.bc_term = term
+
+    def _check_critic_subset(self) -> None:
+        subset, n_critics = self.critic_subset, self.critic.n_critics
+        if subset is not None and (
+            isinstance(subset, bool) or not isinstance(subset, int) or not 1 <= subset <= n_critics
+        ):
+            raise ConfigError(
+                f"algo_kwargs.critic_subset must be a whole number from 1 to policy_kwargs.n_critics "
+                f"({n_critics}), got {subset!r}"
+            )
+
+    def _changes(self) -> Changes:
+        """What the gradient steps change in SB3's (none: SB3's own ``SAC.train`` runs)."""
+        return Changes(self.critic_subset, getattr(self.policy, "clone_actor", None))
 
     def _holding(self) -> bool:
         return self._n_updates < self.actor_hold
@@ -142,10 +121,14 @@ class DemoSAC(SAC):
         if held:  # no gradient reaches the actor, so its optimiser leaves it and its moments as they were
             self.actor.requires_grad_(False)
         try:
-            super().train(gradient_steps, batch_size)
+            changes = self._changes()
+            if changes != Changes():
+                train_steps(self, gradient_steps, batch_size, changes)
+            else:
+                super().train(gradient_steps, batch_size)
         finally:
             if held:
                 self.actor.requires_grad_(True)
 
 
-__all__ = ["DemoSAC", "DemoSACPolicy", "LayerNormCritic"]
+__all__ = ["DemoSAC"]

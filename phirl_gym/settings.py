@@ -401,6 +401,12 @@ class RunConfig:
         for name, job in (("bc_q_filter", "filters"), ("bc_q_scale", "scales")):
             if resolved[name] and not resolved["bc_weight"]:
                 raise ConfigError(f"{name}: {job} the BC term; set bc_weight above 0")
+        if (resolved["algo_kwargs"].get("policy_kwargs") or {}).get("clone_choice") and not resolved[
+            "bc_steps"
+        ]:
+            raise ConfigError(
+                "algo_kwargs.policy_kwargs.clone_choice: the clone proposes actions; set bc_steps above 0"
+            )
         if not 0.0 < resolved["bc_std"] < 1.0:
             raise ConfigError(f"bc_std must be a number in (0, 1), got {resolved['bc_std']!r}")
         if resolved["demo_batch_fraction"] and not resolved["expert_in_replay"]:

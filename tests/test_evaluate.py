@@ -116,7 +116,19 @@ def test_a_run_whose_config_lacks_a_field_is_refused_naming_the_file(tmp_path, c
         evaluate_run(tmp_path)
 
 
-def test_a_run_with_only_its_actor_left_evaluates_as_with_its_policy(tiny_data, tmp_path):
+# the fine-tuning candidates: the clone proposing actions (the final policy acts with the clone and the
+# critic too), an ensemble's subset in the target, LayerNorm critics
+CANDIDATES = {
+    "bc_steps": 50,
+    "algo_kwargs": {
+        "critic_subset": 2,
+        "policy_kwargs": {"net_arch": [32], "n_critics": 3, "critic_layer_norm": True, "clone_choice": True},
+    },
+}
+
+
+@pytest.mark.parametrize("fields", [{}, CANDIDATES], ids=["sac", "candidates"])
+def test_a_run_with_only_its_actor_left_evaluates_as_with_its_policy(tiny_data, tmp_path, fields):
     from phirl_gym.errors import ConfigError
     from phirl_gym.evaluate import evaluate_run
     from phirl_gym.settings import RunConfig
@@ -124,7 +136,7 @@ def test_a_run_with_only_its_actor_left_evaluates_as_with_its_policy(tiny_data, 
 
     data, ann = tiny_data
     config = RunConfig.of(
-        env="pointlift", dataset=str(data), annotations=str(ann), timesteps=400, eval_every=0
+        env="pointlift", dataset=str(data), annotations=str(ann), timesteps=400, eval_every=0, **fields
     )
     run = train(config, tmp_path / "run", progress=False)
     full = evaluate_run(run, episodes=4)

@@ -370,6 +370,7 @@ def test_a_top_level_run_on_demos_without_a_success_is_refused_naming_the_file(t
         ({"bc_q_scale": True}, "bc_q_scale: scales"),
         ({"algo": "ppo", "bc_q_scale": True}, "bc_q_scale"),
         ({"bc_std": 0.0}, "bc_std must be a number in"),
+        ({"algo_kwargs": {"policy_kwargs": {"clone_choice": True}}}, "clone_choice: the clone proposes"),
         ({"bc_std": 1.0}, "bc_std must be a number in"),
         ({"bc_std": True}, "bc_std: expected float"),
         ({"critic_warmup_steps": -1}, "critic_warmup_steps"),
