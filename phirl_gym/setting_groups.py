@@ -327,6 +327,19 @@ def flatten(nested: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def merged(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``over`` on top of ``base``, tables merged into tables key by key; any other value replaces.
+
+    ``{"policy_kwargs": {"n_critics": 5}}`` over a preset's ``policy_kwargs`` keeps its ``net_arch``.
+    """
+    out = dict(base)
+    for key, value in over.items():
+        below = out.get(key)
+        is_table = isinstance(value, Mapping) and isinstance(below, Mapping)
+        out[key] = merged(below, value) if is_table else value
+    return out
+
+
 __all__ = [
     "GROUPS",
     "TABLES",
@@ -341,6 +354,7 @@ __all__ = [
     "RoundSettings",
     "Setting",
     "flatten",
+    "merged",
     "nest",
     "settings",
 ]

@@ -36,6 +36,7 @@ from phirl_gym.setting_groups import (
     RewardSettings,
     RoundSettings,
     flatten,
+    merged,
     nest,
     settings,
 )
@@ -213,7 +214,7 @@ class RunConfig:
                 **self._reward_weights(),
                 "trainer": _plain({k: v for k, v in trainer.items() if k not in REWARD_IN_TRAINER}),
                 "online_demos": _plain(given["online_demos"]),
-                "algo_kwargs": _plain({**preset(self.env).algo_kwargs(self.algo), **self.algo_kwargs}),
+                "algo_kwargs": _plain(merged(preset(self.env).algo_kwargs(self.algo), self.algo_kwargs)),
             }
         )
 

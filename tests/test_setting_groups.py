@@ -85,3 +85,17 @@ def test_replace_takes_flat_names_and_differences_name_them():
     changed = config.replace(bc_steps=3, reward="f")
     assert (changed.demos.bc_steps, changed.reward.kind) == (3, "f")
     assert config.differences(changed) == {"bc_steps": (None, 3), "reward": (None, "f")}
+
+
+def test_a_run_s_policy_kwargs_merge_into_the_preset_s_key_by_key():
+    from phirl_gym.presets import preset
+    from phirl_gym.settings import RunConfig
+
+    preset_kwargs = preset("lift").algo_kwargs("sac")["policy_kwargs"]
+    run = RunConfig.of(env="lift", dataset="d.hdf5", algo_kwargs={"policy_kwargs": {"n_critics": 5}})
+    resolved = run.resolved().algo_kwargs
+    assert resolved["policy_kwargs"] == {**preset_kwargs, "n_critics": 5}
+    assert resolved["policy_kwargs"]["net_arch"] == [256, 256]
+    assert resolved["learning_starts"] == preset("lift").algo_kwargs("sac")["learning_starts"]
+    replaced = RunConfig.of(env="lift", dataset="d.hdf5", algo_kwargs={"policy_kwargs": {"net_arch": [64]}})
+    assert replaced.resolved().algo_kwargs["policy_kwargs"]["net_arch"] == [64]  # a list replaces

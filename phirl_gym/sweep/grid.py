@@ -27,6 +27,10 @@ A grid file::
     disc_log_pi = "none"
     methods = ["phirl"]          # optional: only these methods for this variant
 
+A variant's (or search configuration's) table replaces ``[config]``'s table of that name whole (a
+``trainer`` there is the whole trainer table over the preset's); the run then merges it into the preset's
+table, key by key.
+
 Cells are datasets x variants x methods x seeds; without ``[variants]`` there is one unnamed variant.
 
 **Tune, then test.** A grid with ``phase = "tune"`` chooses each method's settings on validation seeds:
