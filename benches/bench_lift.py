@@ -12,8 +12,12 @@ without SB3's sampling) over the measured window of the PHIRL run. Lift's demo u
 term, demos in every batch) belongs to SAC, not to PHIRL, and plain SB3 SAC has none, so both runs go
 without it; ``--demo-use`` keeps Lift's in the PHIRL run, to see what a default run costs.
 
+``--config JSON`` sets RunConfig fields for both runs, e.g. a fine-tuning candidate's
+(``'{"algo_kwargs": {"critic_subset": 2, "policy_kwargs": {"n_critics": 10}}}'``), so its cost in
+gradient time shows in both speeds.
+
 Usage: python benches/bench_lift.py [--json] [--steps N] [--warmup N] [--repeats R] [--threads T]
-    [--serial] [--updates-per-step U] [--demo-use]
+    [--serial] [--updates-per-step U] [--demo-use] [--config JSON]
 """
 
 from __future__ import annotations
@@ -109,13 +113,14 @@ def main() -> None:
     parser.add_argument("--serial", action="store_true", help="gradient steps after the env step")
     parser.add_argument("--updates-per-step", type=float, default=None, help="default: Lift's")
     parser.add_argument("--demo-use", action="store_true", help="the PHIRL run keeps Lift's demo use")
+    parser.add_argument("--config", type=json.loads, default={}, help="RunConfig fields for both runs")
     args = parser.parse_args()
     result: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         data, ann = dataset(Path(tmp))
         base = RunConfig.of(
             env="lift", dataset=data, annotations=ann, timesteps=args.steps, eval_every=0,
-            eval_episodes=1, checkpoint_every=0,
+            eval_episodes=1, checkpoint_every=0, **args.config,
         )  # fmt: skip
         if not args.demo_use:
             base = base.replace(bc_steps=0, bc_weight=0.0, demo_batch_fraction=0.0)
@@ -139,6 +144,7 @@ def main() -> None:
         "torch_threads": resolved.loop.torch_threads,
         "overlap_updates": resolved.loop.overlap_updates,
         "demo_use": args.demo_use,
+        "config": args.config,
         "steps_per_s_sac_env_reward": statistics.median(sac),
         "steps_per_s_phirl": statistics.median(phirl),
         "ratio": statistics.median(p / s for p, s in zip(phirl, sac, strict=True)),
