@@ -2,16 +2,25 @@
 
 They pin a run's behaviour across refactors: the same config gives the same run. ``PHIRL_WRITE_GOLDEN=1``
 rewrites the files (only when a change of behaviour is intended, and said so in its commit).
+
+The same run differs in its last bits between kinds of CPU (their BLAS and SIMD kernels sum in other
+orders), and RL amplifies that, so a kind whose runs differ keeps its own files:
+``tests/golden/NAME@VENDOR-ISA`` (``vendor_id`` of ``/proc/cpuinfo`` and torch's CPU capability, e.g.
+``AuthenticAMD-AVX512``) is read where it exists, ``tests/golden/NAME`` elsewhere.
+``PHIRL_WRITE_GOLDEN=cpu`` writes this kind's own files.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import os
+import platform
 from pathlib import Path
 from typing import Any
 
 import pytest
+import torch
 
 from phirl_gym.data.annotate import annotate
 from phirl_gym.data.collect import collect
@@ -59,6 +68,23 @@ for _method in ("dense", "gail"):
 CURVES = ("eval_curve.csv", "metrics.csv")
 
 
+@functools.cache
+def _cpu() -> str:
+    """This CPU's kind: its vendor (else the machine's architecture) and torch's SIMD capability."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    ids = [line.split(":", 1)[1].strip() for line in lines if line.startswith("vendor_id")]
+    return f"{ids[0] if ids else platform.machine()}-{torch.backends.cpu.get_cpu_capability()}"
+
+
+def _golden(name: str) -> Path:
+    """The committed curves of a golden run for this CPU: its kind's own if it has them."""
+    own = GOLDEN / f"{name}@{_cpu()}"
+    return own if own.is_dir() or os.environ.get("PHIRL_WRITE_GOLDEN") == "cpu" else GOLDEN / name
+
+
 def _rows(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as f:
         return [{k: v for k, v in row.items() if k not in _TIMING} for row in csv.DictReader(f)]
@@ -87,12 +113,13 @@ def test_a_golden_run_reproduces_its_committed_curves(name, datasets, tmp_path):
     data, ann = datasets[(spec["env"], *spec["data"])]
     config = RunConfig.of(env=spec["env"], dataset=str(data), annotations=str(ann), seed=0, **spec["fields"])
     run = train(config, tmp_path / "run", progress=False)
-    if os.environ.get("PHIRL_WRITE_GOLDEN") == "1":
-        (GOLDEN / name).mkdir(parents=True, exist_ok=True)
+    golden = _golden(name)
+    if os.environ.get("PHIRL_WRITE_GOLDEN") in ("1", "cpu"):
+        golden.mkdir(parents=True, exist_ok=True)
         for file in CURVES:
             if (run / file).exists():
-                (GOLDEN / name / file).write_text((run / file).read_text())
+                (golden / file).write_text((run / file).read_text())
     written = [file for file in CURVES if (run / file).exists()]
-    assert written == [file for file in CURVES if (GOLDEN / name / file).exists()], name
+    assert written == [file for file in CURVES if (golden / file).exists()], name
     for file in written:
-        assert _rows(run / file) == _rows(GOLDEN / name / file), f"{name}/{file} differs from tests/golden"
+        assert _rows(run / file) == _rows(golden / file), f"{name}/{file} differs from {golden}"

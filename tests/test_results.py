@@ -31,6 +31,8 @@ PROBE_GRIDS = sorted(g.parent for probe in PROBES for g in probe.rglob("grid.tom
 #: Probe grids without a report of their own: the Lift probes, described by ``lift_probes/README.md``,
 #: and a PointLift probe whose last seeds were stopped before a report (docs/experiments/whole_horizon.md).
 NO_REPORT = {f"lift_probes/l{i}" for i in range(1, 19)} | {"pointlift_probes/clip03"}
+#: Probe grids committed before they run (docs/experiments/finetune.md): a grid file and nothing else yet.
+NOT_RUN = {"finetune/sparse_probe"}
 #: Probe folders of task-blind controls, run by experiments/constant_reward.py, not a sweep: summaries only.
 SUMMARIES_ONLY = {"pointlift_control"}
 #: What a probe keeps: grids, reports, summaries and the two tables.
@@ -99,6 +101,9 @@ def test_each_probe_folder_is_a_grid_or_holds_grids(probe):
 @pytest.mark.parametrize("grid", PROBE_GRIDS, ids=_name)
 def test_each_probe_grid_keeps_its_report_and_its_numbers(grid):
     name = _name(grid)
+    if name in NOT_RUN:
+        assert [p.name for p in grid.iterdir()] == ["grid.toml"], f"{name} has run: drop it from NOT_RUN"
+        return
     if name in NO_REPORT:
         assert not (grid / "report.md").exists(), f"{name} has a report now: drop it from NO_REPORT"
     else:
