@@ -32,7 +32,7 @@ from stable_baselines3 import SAC
 from phirl_gym._core import Trainer
 from phirl_gym.errors import DatasetError
 from phirl_gym.expert import Demonstrations, ExpertData
-from phirl_gym.sac_policy import min_q
+from phirl_gym.sac_policy import kept_clone, min_q
 from phirl_gym.setting_groups import DemoSettings
 
 #: The std (before the tanh) a cloned actor explores with, unless the run sets ``bc_std``.
@@ -92,8 +92,8 @@ def clone(
         if step % 1000 == 0 or step == steps - 1:
             losses.append(loss.item())
     model.actor.set_training_mode(False)
-    if getattr(model.policy, "clone_actor", None) is not None:
-        model.policy.keep_clone()
+    if kept_clone(model.policy) is not None:
+        model.policy.keep_clone()  # type: ignore[attr-defined]
     return losses
 
 

@@ -29,6 +29,7 @@ from phirl_gym.errors import ConfigError
 from phirl_gym.presets import preset
 from phirl_gym.run_files import ACTOR_FILE, read_run_config, run_choice
 from phirl_gym.sac import DemoSAC
+from phirl_gym.sac_policy import kept_clone
 from phirl_gym.settings import choices
 
 
@@ -182,30 +183,31 @@ def _load_policy(run_dir: Path, config: dict[str, Any], algo_name: str, env: gym
     model = DemoSAC("MlpPolicy", env, buffer_size=1, policy_kwargs=kwargs.get("policy_kwargs"), device="cpu")
     try:
         state = load_file(actor_path)
-        for name, module in _acting_parts(model).items():
-            prefix = f"{name}." if name else ""
-            module.load_state_dict(
-                {k[len(prefix) :]: v for k, v in state.items() if _part_of(k, name, prefix)}
-            )
+        parts = _acting_parts(model)
+        for prefix, module in parts.items():
+            own = {k[len(prefix) :]: v for k, v in state.items() if _owner(k, parts) == prefix}
+            module.load_state_dict(own)
     except (OSError, RuntimeError, SafetensorError) as err:
         raise ConfigError(f"{actor_path}: not this run's actor ({str(err).splitlines()[0]})") from None
     return model
 
 
 def _acting_parts(model: SAC) -> dict[str, torch.nn.Module]:
-    """What the final policy acts with: the actor; with the clone's proposals also the clone and critic."""
+    """What the final policy acts with, by its keys' prefix in the actor file.
+
+    The actor (no prefix); with the clone's proposals also the clone (``clone_actor.``) and the critic
+    (``critic.``).
+    """
     parts: dict[str, torch.nn.Module] = {"": model.actor}
-    clone = getattr(model.policy, "clone_actor", None)
+    clone = kept_clone(model.policy)
     if clone is not None:
-        parts.update({"clone_actor": clone, "critic": model.critic})
+        parts.update({"clone_actor.": clone, "critic.": model.critic})
     return parts
 
 
-def _part_of(key: str, name: str, prefix: str) -> bool:
-    """Whether a key of the actor file belongs to the part ``name`` (the actor's keys have no prefix)."""
-    if name:
-        return key.startswith(prefix)
-    return not key.startswith(("clone_actor.", "critic."))
+def _owner(key: str, parts: dict[str, torch.nn.Module]) -> str:
+    """The prefix of the part a key of the actor file belongs to ("" for the actor's own keys)."""
+    return next((prefix for prefix in parts if prefix and key.startswith(prefix)), "")
 
 
 def save_actor(model: SAC, path: Path) -> None:
@@ -215,10 +217,11 @@ def save_actor(model: SAC, path: Path) -> None:
     (``policy_kwargs.clone_choice``) also writes the clone's (``clone_actor.*``) and the critic's
     (``critic.*``).
     """
-    tensors = {}
-    for name, module in _acting_parts(model).items():
-        prefix = f"{name}." if name else ""
-        tensors.update({prefix + k: v.detach().contiguous() for k, v in module.state_dict().items()})
+    tensors = {
+        prefix + k: v.detach().contiguous()
+        for prefix, module in _acting_parts(model).items()
+        for k, v in module.state_dict().items()
+    }
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp))
 

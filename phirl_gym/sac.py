@@ -29,7 +29,7 @@ from stable_baselines3.common.vec_env import unwrap_vec_wrapper
 from phirl_gym.bc import BCTerm
 from phirl_gym.errors import ConfigError
 from phirl_gym.overlap import TrainWhileStepping
-from phirl_gym.sac_policy import DemoSACPolicy
+from phirl_gym.sac_policy import DemoSACPolicy, kept_clone
 from phirl_gym.sac_update import Changes, train_steps
 
 
@@ -93,7 +93,7 @@ class DemoSAC(SAC):
 
     def _changes(self) -> Changes:
         """What the gradient steps change in SB3's (none: SB3's own ``SAC.train`` runs)."""
-        return Changes(self.critic_subset, getattr(self.policy, "clone_actor", None))
+        return Changes(self.critic_subset, kept_clone(self.policy))
 
     def _holding(self) -> bool:
         return self._n_updates < self.actor_hold

@@ -43,6 +43,11 @@ class LayerNormCritic(ContinuousCritic):
             self.q_networks.append(q_net)
 
 
+def kept_clone(policy: object) -> Actor | None:
+    """The clone a policy keeps to propose actions (``clone_choice``); None for any other policy."""
+    return getattr(policy, "clone_actor", None)
+
+
 def min_q(critic: ContinuousCritic, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     """The critic's value of each action, ``(batch, 1)``: the minimum over its Q-networks, as SAC's."""
     return torch.min(torch.cat(critic(obs, actions), dim=1), dim=1, keepdim=True).values
@@ -130,4 +135,4 @@ class DemoSACPolicy(SACPolicy):
         }
 
 
-__all__ = ["DemoSACPolicy", "LayerNormCritic", "min_q"]
+__all__ = ["DemoSACPolicy", "LayerNormCritic", "kept_clone", "min_q"]

@@ -402,9 +402,8 @@ class RunConfig:
         for name, job in (("bc_q_filter", "filters"), ("bc_q_scale", "scales")):
             if resolved[name] and not resolved["bc_weight"]:
                 raise ConfigError(f"{name}: {job} the BC term; set bc_weight above 0")
-        if (resolved["algo_kwargs"].get("policy_kwargs") or {}).get("clone_choice") and not resolved[
-            "bc_steps"
-        ]:
+        policy_kwargs = resolved["algo_kwargs"].get("policy_kwargs") or {}
+        if policy_kwargs.get("clone_choice") and not resolved["bc_steps"]:
             raise ConfigError(
                 "algo_kwargs.policy_kwargs.clone_choice: the clone proposes actions; set bc_steps above 0"
             )
