@@ -49,7 +49,13 @@ PER_CELL = {
 }
 #: Never committed (.gitignore): a sweep's data and unfinished cells' checkpoints.
 IGNORED_DIRS = {"data"}
-MAX_BYTES = 40 * 1024 * 1024
+#: A benchmark cell keeps its logs, reward net and (test cells) its actor, so that its evaluation can be
+#: replayed: a Lift cell holds about 380 KB, 300 KB of it the actor's float32 weights. Stored at lower
+#: precision they would no longer replay the cell's evaluation, so the budget is per cell: results grow
+#: with the number of cells a test needs, and each cell stays small.
+CELL_MAX_BYTES = 512 * 1024
+#: Everything else in results/: grids, reports, tables and the probes' summaries.
+OTHER_MAX_BYTES = 20 * 1024 * 1024
 
 
 def _name(folder: Path) -> str:
@@ -130,9 +136,10 @@ def test_probes_keep_no_weights_plots_or_per_cell_files(probe):
         assert path.name not in PER_CELL, f"{name}: a per-cell file (cells.csv, curves.csv hold the numbers)"
 
 
-def _committed_size(folder: Path) -> int:
-    total = 0
-    for path in folder.rglob("*"):
+def _committed_files() -> list[Path]:
+    """The files of results/ that are committed: a sweep's data and checkpoints aside."""
+    files = []
+    for path in RESULTS.rglob("*"):
         rel = path.relative_to(RESULTS).parts
         if rel[0] == "benchmark" and (
             any(part in IGNORED_DIRS for part in rel[:-1])
@@ -140,13 +147,46 @@ def _committed_size(folder: Path) -> int:
         ):
             continue
         if path.is_file():
-            total += path.stat().st_size
-    return total
+            files.append(path)
+    return files
 
 
-def test_results_stay_small():
-    size = _committed_size(RESULTS)
-    assert size < MAX_BYTES, f"results/ holds {size / 2**20:.1f} MB (data/ aside), over {MAX_BYTES} bytes"
+def _cell_of(path: Path) -> Path | None:
+    """The benchmark cell folder ``path`` is in (the folder holding its ``cell.json``), if any."""
+    if BENCHMARK not in path.parents:
+        return None
+    for folder in path.parents:
+        if folder == BENCHMARK:
+            return None
+        if (folder / "cell.json").exists():
+            return folder
+    return None
+
+
+def _sizes() -> tuple[dict[Path, int], int]:
+    cells: dict[Path, int] = {}
+    other = 0
+    for path in _committed_files():
+        cell = _cell_of(path)
+        if cell is None:
+            other += path.stat().st_size
+        else:
+            cells[cell] = cells.get(cell, 0) + path.stat().st_size
+    return cells, other
+
+
+def test_each_benchmark_cell_stays_small():
+    cells, _ = _sizes()
+    for cell, size in cells.items():
+        assert size < CELL_MAX_BYTES, f"{_name(cell)} holds {size / 2**10:.0f} KB, over {CELL_MAX_BYTES} B"
+
+
+def test_results_outside_the_cells_stay_small():
+    _, other = _sizes()
+    assert other < OTHER_MAX_BYTES, (
+        f"results/ holds {other / 2**20:.1f} MB outside the benchmark cells (data/ aside), "
+        f"over {OTHER_MAX_BYTES} bytes"
+    )
 
 
 DRAFTS = sorted(BENCHMARK.glob("*/test/grid.draft.toml"))
