@@ -2,8 +2,8 @@
 
 A segment's return under ``f_neg`` is ``Σ log σ(g)`` plus ``Σ γh' − h``; under ``f`` it is ``Σ g`` plus
 the same potential part. For each part this prints its spread over the segments (standard deviation) and
-its Spearman ρ with the progress gained, so one can see which part the segment ρ of ``phirl alignment``
-follows.
+its Spearman ρ with the progress gained, by the labels and by the env's oracle (when the demos replay),
+so one can see which part the segment ρ of ``phirl alignment`` follows.
 
     python experiments/segment_parts.py RUN --dataset HELDOUT.hdf5 --annotations HELDOUT_ANN.json
 """
@@ -20,10 +20,12 @@ from scipy import stats
 from phirl_gym import RewardNet
 from phirl_gym.alignment import demo_terms
 from phirl_gym.data import load_annotations, read_robomimic
+from phirl_gym.data.annotate import oracle_at_boundaries
+from phirl_gym.errors import DatasetError
 
 
-def segment_parts(run: Path, dataset: Path, annotations: Path) -> dict[str, dict[str, float]]:
-    """Spread and ρ with progress gained of the ``g`` part, the potential part and their sum."""
+def segment_parts(run: Path, dataset: Path, annotations: Path) -> dict[str, dict[str, float | None]]:
+    """Spread and ρ with progress gained (labels; oracle) of the ``g`` part, the potential part, their sum."""
     net = RewardNet.load(run / "reward.safetensors")
     kind = json.loads((run / "config.json").read_text())["reward"]
     data, ann = read_robomimic(dataset, obs_keys=net.obs_keys), load_annotations(annotations)
@@ -34,10 +36,19 @@ def segment_parts(run: Path, dataset: Path, annotations: Path) -> dict[str, dict
         for key in parts:
             parts[key].extend(demo_terms(net, kind if key == "total" else key, states, boundaries)[0])
         gains.extend(np.diff(np.asarray(demo.progress(), np.float64)))
+    try:
+        oracle = oracle_at_boundaries(dataset, data, {a.demo: a.boundaries() for a in ann})
+        true_gains = [g for name in ann.demos for g in np.diff(oracle[name])]
+    except DatasetError:
+        true_gains = None
     total, potential = np.asarray(parts["total"]), np.asarray(parts["f"]) - np.asarray(parts["g"])
     split = {"g part": total - potential, "potential part": potential, "segment return": total}
     return {
-        name: {"spread": float(np.std(v)), "rho": float(stats.spearmanr(v, gains).statistic)}
+        name: {
+            "spread": float(np.std(v)),
+            "rho": float(stats.spearmanr(v, gains).statistic),
+            "rho_oracle": None if true_gains is None else float(stats.spearmanr(v, true_gains).statistic),
+        }
         for name, v in split.items()
     }
 
