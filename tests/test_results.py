@@ -31,8 +31,9 @@ PROBE_GRIDS = sorted(g.parent for probe in PROBES for g in probe.rglob("grid.tom
 #: Probe grids without a report of their own: the Lift probes, described by ``lift_probes/README.md``,
 #: and a PointLift probe whose last seeds were stopped before a report (docs/experiments/whole_horizon.md).
 NO_REPORT = {f"lift_probes/l{i}" for i in range(1, 19)} | {"pointlift_probes/clip03"}
-#: Probe grids committed before they run (docs/experiments/finetune.md): a grid file and nothing else yet.
-NOT_RUN = {"finetune/sparse_probe"}
+#: Probe grids committed before they run (docs/experiments/finetune.md, lift_alignment.md): a grid file
+#: and nothing else yet.
+NOT_RUN = {"finetune/sparse_probe", "lift_alignment/kappa"}
 #: Probe folders of task-blind controls, run by experiments/constant_reward.py, not a sweep: summaries only.
 SUMMARIES_ONLY = {"pointlift_control"}
 #: What a probe keeps: grids, reports, summaries and the two tables.
