@@ -391,7 +391,7 @@ def test_the_tuning_report_ranks_each_method_s_configurations_by_the_grid_s_rule
 
 
 def test_the_bootstrap_interval_is_the_percentiles_of_the_resampled_seed_means():
-    from phirl_gym.sweep.report import bootstrap_ci, difference_ci, welch_p
+    from phirl_gym.sweep.seed_stats import bootstrap_ci, difference_ci, welch_p
 
     values = [0.1, 0.4, 0.5, 0.9]
     # every resample of the four seeds is equally likely: the exact distribution of the resampled mean

@@ -175,13 +175,50 @@ def test_ctrl_c_keeps_every_finished_cell_and_a_rerun_continues(tmp_path):
     assert {cell.method: s for cell, s in again.items()} == {"phirl": "skipped", "airl": "done"}
 
 
+@pytest.mark.parametrize(
+    ("at_end", "final", "gain", "holds"),
+    [
+        ([0.4, 0.6, 0.5], 0.38, -0.02, True),  # 1 of 50 below the clone; the last third 0.5 >= 0.8 * 0.6
+        ([0.4, 0.9, 0.6], 0.30, -0.10, False),  # below the clone; the last third 0.6 < 0.8 * 0.9
+        ([0.0, 0.0, 0.0], 0.00, 0.0, True),  # nothing to lose
+    ],
+)
+def test_a_run_is_scored_against_the_clone_it_started_from(at_end, final, gain, holds):
+    from phirl_gym.sweep.seed_stats import from_clone
+
+    curve = {"timesteps": [0, 5000, 10000], "success_rate": [0.9] * 3, "success_at_end_rate": at_end}
+    result = from_clone({"final": {"success_at_end_rate": final}, "curve": curve})
+    assert result["clone_at_end"] == at_end[0] and result["holds_best"] is holds
+    assert result["from_clone"] == pytest.approx(gain)
+    alone = {"final": {"success_at_end_rate": 0.5}, "curve": {"timesteps": [0], "success_at_end_rate": [0.5]}}
+    assert from_clone(alone) == {"clone_at_end": None, "from_clone": None, "holds_best": None}
+
+
+def test_the_report_says_how_many_seeds_kept_their_clone():
+    from phirl_gym.sweep.report import _clone_table
+    from phirl_gym.sweep.seed_stats import group_stats, seed_stats
+
+    def cell(clone: float, final: float) -> dict:
+        final_fields = {"success_rate": 1.0, "success_count": 50, "episodes": 50, "env_reward_mean": 1.0}
+        curve = {"timesteps": [0, 10], "success_rate": [1.0, 1.0], "success_at_end_rate": [clone, final]}
+        return seed_stats({"final": {**final_fields, "success_at_end_rate": final}, "curve": curve})
+
+    group = group_stats([cell(0.5, 0.46), cell(0.5, 0.3), cell(0.2, 0.8)], failed=0)
+    assert group["seeds_not_below_clone"] == 2 and group["clone_seeds"] == 3
+    assert group["from_clone"] == pytest.approx((-0.04 - 0.2 + 0.6) / 3)
+    assert group["seeds_holding_best"] == 2  # the second ends at 0.3, below 0.8 of its best 0.5
+    row = next(line for line in _clone_table({"mh/phirl": group}) if line.startswith("| mh/phirl"))
+    assert "| 2/3 | 2/3 |" in row
+    assert _clone_table({"mh/bc": group_stats([], failed=1)}) == []
+
+
 def test_seed_statistics_of_a_curve_that_rises_drops_and_recovers():
-    from phirl_gym.sweep.report import _seed_stats
+    from phirl_gym.sweep.seed_stats import seed_stats
 
     final = {"success_rate": 1.0, "success_count": 3, "episodes": 3, "env_reward_mean": 1.0}
     curve = {"timesteps": [1, 2, 3, 4, 5, 6], "success_rate": [0.0, 0.9, 0.2, 1.0, 0.8, 1.0]}
-    stats = _seed_stats({"final": final, "curve": curve})
+    stats = seed_stats({"final": final, "curve": curve})
     assert stats["steps_to_solved"] == 2 and stats["held_after_solved"] == pytest.approx(0.78)
     assert stats["stable"] and stats["best_of_run"] == 1.0
-    never = _seed_stats({"final": final, "curve": {"timesteps": [1, 2], "success_rate": [0.1, 0.5]}})
+    never = seed_stats({"final": final, "curve": {"timesteps": [1, 2], "success_rate": [0.1, 0.5]}})
     assert never["steps_to_solved"] is None and never["held_after_solved"] is None and not never["stable"]

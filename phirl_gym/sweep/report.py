@@ -14,7 +14,8 @@ every PHIRL group with every other group of its dataset: the difference of the m
 interval (seeds resampled within each group) and Welch's test over the seed means. A tuning report ranks
 each method's configurations by the grid's ``select`` rule and names the winners; a test report names the
 commit it was registered at and leaves out, by name, every cell :func:`~phirl_gym.sweep.prereg.refused_cells`
-refuses.
+refuses. Both add, for groups whose runs start from a clone evaluated at step 0, what the runs did to it
+("From the clone"). The figures themselves are :mod:`~phirl_gym.sweep.seed_stats`'.
 """
 
 from __future__ import annotations
@@ -35,127 +36,16 @@ from phirl_gym.run_files import REWARD_FILE
 from phirl_gym.sweep.grid import FILES_FILE, Cell, Grid
 from phirl_gym.sweep.prereg import PREREGISTRATION_FILE, refused_cells
 from phirl_gym.sweep.runner import CELL_FILE, FAILED_FILE
-
-#: Success an evaluation must reach to count as solved (steps to 80%, stability).
-SOLVED = 0.8
-
-
-def _ci95(values: list[float]) -> tuple[float, float]:
-    """Half-width of the 95% t-interval of the mean (0 for one value)."""
-    if len(values) < 2:
-        return 0.0, 0.0
-    sd = float(np.std(values, ddof=1))
-    half = float(stats.t.ppf(0.975, len(values) - 1)) * sd / math.sqrt(len(values))
-    return half, sd
-
-
-#: The alignment measures a group reports (``phirl alignment`` on the held-out set), averaged over seeds.
-_ALIGNMENT = (
-    "segment_rho",
-    "potential_rho",
-    "segment_rho_oracle",
-    "potential_rho_oracle",
-    "success_over_failure",
+from phirl_gym.sweep.seed_stats import (
+    CLONE_TOLERANCE,
+    HOLD_FRACTION,
+    METRICS,
+    SOLVED,
+    difference_ci,
+    group_stats,
+    seed_stats,
+    welch_p,
 )
-
-
-def _seed_stats(result: dict[str, Any]) -> dict[str, Any]:
-    steps = np.asarray(result["curve"]["timesteps"], float)
-    success = np.asarray(result["curve"]["success_rate"], float)
-    last_third = success[steps >= steps.max() * 2 / 3] if len(steps) else success
-    solved = np.flatnonzero(success >= SOLVED)
-    align = result.get("alignment") or {}
-    return {
-        "final_success": result["final"]["success_rate"],
-        "successes": result["final"]["success_count"],
-        "episodes": result["final"]["episodes"],
-        "success_at_end": result["final"].get("success_at_end_rate"),
-        "env_reward": result["final"]["env_reward_mean"],
-        "best_of_run": float(success.max()) if len(success) else None,
-        "stable": bool(len(last_third) and last_third.min() >= SOLVED),
-        "steps_to_solved": float(steps[solved[0]]) if len(solved) else None,
-        "held_after_solved": float(success[solved[0] :].mean()) if len(solved) else None,
-        **{k: align.get(k) for k in _ALIGNMENT},
-    }
-
-
-#: The per-seed figures a tuning or test report gives with intervals, and compares between groups.
-METRICS = ("final_success", "success_at_end", "env_reward")
-#: Bootstrap resamples, and the generator's seed (so a report is the same each time it is written).
-BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED = 10_000, 0
-
-
-def bootstrap_ci(values: list[float]) -> list[float] | None:
-    """The seed-level bootstrap 95% interval of the mean (percentile method); None below two seeds."""
-    if len(values) < 2:
-        return None
-    data = np.asarray(values, float)
-    if np.ptp(data) == 0:
-        return [float(data[0]), float(data[0])]
-    result = stats.bootstrap(
-        (data,),
-        np.mean,
-        n_resamples=BOOTSTRAP_RESAMPLES,
-        confidence_level=0.95,
-        method="percentile",
-        random_state=np.random.default_rng(BOOTSTRAP_SEED),
-    )
-    return [float(result.confidence_interval.low), float(result.confidence_interval.high)]
-
-
-def difference_ci(a: list[float], b: list[float]) -> list[float] | None:
-    """The bootstrap 95% interval of ``mean(a) − mean(b)``, each group's seeds resampled on their own."""
-    if len(a) < 2 or len(b) < 2:
-        return None
-    if np.ptp(a) == 0 and np.ptp(b) == 0:
-        return [float(a[0] - b[0])] * 2
-    result = stats.bootstrap(
-        (np.asarray(a, float), np.asarray(b, float)),
-        lambda x, y, axis=-1: np.mean(x, axis=axis) - np.mean(y, axis=axis),
-        n_resamples=BOOTSTRAP_RESAMPLES,
-        confidence_level=0.95,
-        method="percentile",
-        random_state=np.random.default_rng(BOOTSTRAP_SEED),
-    )
-    return [float(result.confidence_interval.low), float(result.confidence_interval.high)]
-
-
-def welch_p(a: list[float], b: list[float]) -> float | None:
-    """Welch's t-test over two groups' seed means (0 or 1 when neither varies); None below two seeds."""
-    if len(a) < 2 or len(b) < 2:
-        return None
-    if np.ptp(a) == 0 and np.ptp(b) == 0:
-        return 1.0 if np.mean(a) == np.mean(b) else 0.0
-    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
-
-
-def _mean(values: list[Any]) -> float | None:
-    kept = [v for v in values if v is not None]
-    return float(np.mean(kept)) if kept else None
-
-
-def _group(seeds: list[dict[str, Any]], failed: int) -> dict[str, Any]:
-    finals = [s["final_success"] for s in seeds]
-    half, sd = _ci95(finals)
-    reached = [s["steps_to_solved"] for s in seeds if s["steps_to_solved"] is not None]
-    return {
-        "seeds": len(seeds),
-        "failed": failed,
-        "final_success": _mean(finals),
-        "final_success_ci95": half,
-        "final_success_sd": sd,
-        "successes": sum(s["successes"] for s in seeds),
-        "episodes": sum(s["episodes"] for s in seeds),
-        "success_at_end": _mean([s["success_at_end"] for s in seeds]),
-        "env_reward": _mean([s["env_reward"] for s in seeds]),
-        "stable_seeds": sum(s["stable"] for s in seeds),
-        "steps_to_solved": _mean(reached),
-        "solved_seeds": len(reached),
-        "best_of_run": _mean([s["best_of_run"] for s in seeds]),
-        **{k: _mean([s[k] for s in seeds]) for k in ("held_after_solved", *_ALIGNMENT)},
-        "ci95": {k: bootstrap_ci([s[k] for s in seeds if s[k] is not None]) for k in METRICS},
-        "per_seed": seeds,
-    }
 
 
 def _comparisons(groups: dict[str, Any], contrasts: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
@@ -235,15 +125,10 @@ def _tuning(grid: Grid, groups: dict[str, Any]) -> dict[str, Any]:
 def _pair(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     fa = [s["final_success"] for s in a["per_seed"]]
     fb = [s["final_success"] for s in b["per_seed"]]
-    welch_p = None
-    if len(fa) >= 2 and len(fb) >= 2 and (np.ptp(fa) > 0 or np.ptp(fb) > 0):
-        welch_p = float(stats.ttest_ind(fa, fb, equal_var=False).pvalue)
-    elif len(fa) >= 2 and len(fb) >= 2:
-        welch_p = 1.0 if np.mean(fa) == np.mean(fb) else 0.0  # no spread on either side: a sure difference
     _, success_p = two_proportion_test(a["successes"], a["episodes"], b["successes"], b["episodes"])
     return {
         "difference": float(np.mean(fa) - np.mean(fb)),
-        "welch_p": welch_p,
+        "welch_p": welch_p(fa, fb),
         "welch_p_episodes": _welch_over_episodes(a, b),
         "success_p": success_p,
     }
@@ -272,11 +157,11 @@ def collect_results(grid: Grid, root: Path) -> dict[str, Any]:
     refused = refused_cells(grid, root, finished) if grid.phase == "test" else {}
     for cell in grid.cells():
         if cell in finished and cell not in refused:
-            seeds[cell.group].append({"seed": cell.seed, **_seed_stats(finished[cell])})
+            seeds[cell.group].append({"seed": cell.seed, **seed_stats(finished[cell])})
             curves[cell.group].append(finished[cell]["curve"])
         elif (root / cell.path / FAILED_FILE).exists():
             failed[cell.group] += 1
-    groups = {g: _group(seeds[g], failed[g]) for g in sorted(set(seeds) | set(failed))}
+    groups = {g: group_stats(seeds[g], failed[g]) for g in sorted(set(seeds) | set(failed))}
     phase: dict[str, Any] = {}
     if grid.phase:
         phase["comparisons"] = _comparisons(groups, _contrast_groups(grid))
@@ -371,6 +256,33 @@ def _comparison_table(comparisons: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _clone_table(groups: dict[str, Any]) -> list[str]:
+    """Each RL group's start from its clone: the step-0 evaluation against the final policy, at the end."""
+    started = {name: g for name, g in groups.items() if g["clone_seeds"]}
+    if not started:
+        return []
+    lines = [
+        "## From the clone",
+        "",
+        "The clone is the curve's evaluation at step 0 (the run's evaluation episodes); the final policy's "
+        f"figure is the final evaluation's. Not below: final at-end success at least the clone's minus "
+        f"{CLONE_TOLERANCE:g}. Holding: every evaluation of the last third of training at or above "
+        f"{HOLD_FRACTION:g} of the run's best (at the end).",
+        "",
+        "| group | clone at the end | final at the end | final − clone [95% CI] | seeds not below their "
+        "clone | seeds holding their best |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, g in started.items():
+        lines.append(
+            f"| {name} | {_fmt(g['clone_at_end'])} | {_fmt(g['success_at_end'])} | "
+            f"{_with_ci(g['from_clone'], g['from_clone_ci95'], '+.2f')} | "
+            f"{g['seeds_not_below_clone']}/{g['clone_seeds']} | "
+            f"{g['seeds_holding_best']}/{g['clone_seeds']} |"
+        )
+    return [*lines, ""]
+
+
 def _tuning_table(tuning: dict[str, Any]) -> list[str]:
     lines = []
     for name, t in tuning.items():
@@ -414,7 +326,7 @@ def _phase_markdown(grid: Grid, results: dict[str, Any]) -> str:
             else "Pre-registration: no record (no cell has run).",
             "",
         ]
-    lines += [*_phase_table(results["groups"]), ""]
+    lines += [*_phase_table(results["groups"]), "", *_clone_table(results["groups"])]
     if results.get("tuning"):
         lines += ["## Winners", "", *_tuning_table(results["tuning"])]
     if results["comparisons"]:
@@ -548,4 +460,4 @@ def write_report(grid: Grid, out: str | Path) -> dict[str, Any]:
     return report
 
 
-__all__ = ["METRICS", "SOLVED", "bootstrap_ci", "collect_results", "difference_ci", "welch_p", "write_report"]
+__all__ = ["collect_results", "write_report"]
