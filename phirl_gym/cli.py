@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from phirl_gym.errors import ConfigError, PhirlError
+from phirl_gym.run_files import CLONE_EVAL_FILE, CLONE_FILE
 from phirl_gym.run_flags import add_run_config_flags, run_config
 
 
@@ -67,11 +68,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     from phirl_gym.evaluate import evaluate_run
 
     _check(args.episodes >= 1, "--episodes", f"must be >= 1, got {args.episodes}")
-    result = evaluate_run(args.run, episodes=args.episodes, horizon=args.horizon, seed=args.seed)
+    result = evaluate_run(
+        args.run, episodes=args.episodes, horizon=args.horizon, seed=args.seed, clone=args.clone
+    )
     print(
-        f"{args.run}: {result['success_count']}/{result['episodes']} successes "
-        f"({result['success_rate']:.0%}), "
-        f"env reward {result['env_reward_mean']:.2f} +- {result['env_reward_std']:.2f}; wrote eval.json"
+        f"{args.run}{' (its clone)' if args.clone else ''}: {result['success_count']}/{result['episodes']} "
+        f"successes ({result['success_rate']:.0%}), "
+        f"env reward {result['env_reward_mean']:.2f} +- {result['env_reward_std']:.2f}; "
+        f"wrote {CLONE_EVAL_FILE if args.clone else 'eval.json'}"
     )
     return 0
 
@@ -307,6 +311,9 @@ def _add_run_parsers(sub: Any) -> None:
     evaluate.add_argument("--episodes", type=int, default=50)
     evaluate.add_argument("--horizon", type=int, default=None, help="steps per episode (default: the run's)")
     evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument(
+        "--clone", action="store_true", help=f"the actor the run started from after cloning ({CLONE_FILE})"
+    )
     evaluate.set_defaults(handler=_evaluate)
 
     rollouts = sub.add_parser(

@@ -27,7 +27,7 @@ from stable_baselines3 import PPO, SAC
 from phirl_gym.data import atomic_path
 from phirl_gym.errors import ConfigError
 from phirl_gym.presets import preset
-from phirl_gym.run_files import ACTOR_FILE, read_run_config, run_choice
+from phirl_gym.run_files import ACTOR_FILE, CLONE_EVAL_FILE, CLONE_FILE, read_run_config, run_choice
 from phirl_gym.sac import DemoSAC
 from phirl_gym.sac_policy import kept_clone
 from phirl_gym.settings import choices
@@ -140,7 +140,11 @@ def _step_episode(
 
 
 def evaluate_run(
-    run: str | os.PathLike[str], episodes: int = 50, horizon: int | None = None, seed: int = 0
+    run: str | os.PathLike[str],
+    episodes: int = 50,
+    horizon: int | None = None,
+    seed: int = 0,
+    clone: bool = False,
 ) -> dict[str, Any]:
     """Evaluate a run's ``policy.zip`` with the paper's protocol and write ``eval.json`` into the run.
 
@@ -149,33 +153,48 @@ def evaluate_run(
         episodes: Episodes (the paper: 50).
         horizon: Steps per episode (the paper: 300; default the run's env horizon).
         seed: Evaluation seed.
+        clone: Evaluate the actor the run started from after its behaviour cloning (``clone.safetensors``)
+            instead of the final policy, into ``eval_clone.json``.
 
     Returns:
-        The evaluation (also in ``<run>/eval.json``).
+        The evaluation (also in ``<run>/eval.json``, or ``eval_clone.json``).
+
+    Raises:
+        ConfigError: Not a finished run, or (``clone``) a run that kept no clone.
     """
     run_dir = Path(run)
     config = read_run_config(run_dir)
+    if clone and not (run_dir / CLONE_FILE).exists():
+        why = "the run cloned no demos, or ran before clones were kept"
+        raise ConfigError(f"{run_dir}: no {CLONE_FILE} ({why})")
     algo_name, env_name, method = (
         run_choice(config, run_dir, name, choices()[name]) for name in ("algo", "env", "method")
     )
     env_horizon = horizon if horizon is not None else config.get("horizon")
     kwargs = {} if env_horizon is None else {"horizon": env_horizon}
     env = gym.make(preset(env_name).env_id, **kwargs)
-    model = _load_policy(run_dir, config, algo_name, env)
+    model = _load_policy(run_dir, config, algo_name, env, CLONE_FILE if clone else None)
     try:
         result = evaluate_policy(model, env, episodes=episodes, seed=seed, horizon=env_horizon)
     finally:
         env.close()
     result.update({"run": str(run_dir), "method": method, "algo": algo_name, "env": env_name})
-    with atomic_path(run_dir / "eval.json") as tmp:
+    if clone:
+        result["policy"] = "clone"
+    with atomic_path(run_dir / (CLONE_EVAL_FILE if clone else "eval.json")) as tmp:
         tmp.write_text(json.dumps(result, indent=2))
     return result
 
 
-def _load_policy(run_dir: Path, config: dict[str, Any], algo_name: str, env: gym.Env) -> Any:
-    """The run's ``policy.zip``, or a SAC actor rebuilt from ``actor.safetensors`` and the stored config."""
-    policy_path, actor_path = run_dir / "policy.zip", run_dir / ACTOR_FILE
-    if policy_path.exists():
+def _load_policy(
+    run_dir: Path, config: dict[str, Any], algo_name: str, env: gym.Env, actor: str | None = None
+) -> Any:
+    """The run's ``policy.zip``, or a SAC actor rebuilt from ``actor.safetensors`` and the stored config.
+
+    ``actor`` names another actor file of the run to rebuild instead (the clone's).
+    """
+    policy_path, actor_path = run_dir / "policy.zip", run_dir / (actor or ACTOR_FILE)
+    if policy_path.exists() and actor is None:
         return (SAC if algo_name == "sac" else PPO).load(policy_path, device="cpu")
     if algo_name != "sac" or not actor_path.exists():
         raise ConfigError(f"{run_dir}: no policy.zip (has the run finished?)")

@@ -17,6 +17,12 @@ REWARD_FILE = "reward.safetensors"
 #: SAC's final actor alone (its weights, no critic or optimiser state: ~1/10 of ``policy.zip``), which
 #: ``phirl evaluate`` plays when ``policy.zip`` is not there (published results keep only this).
 ACTOR_FILE = "actor.safetensors"
+#: The actor a SAC run starts from, saved right after its behaviour cloning (``bc_steps``) as
+#: ``actor.safetensors`` is, so that the clone can be evaluated as the final policy is
+#: (``phirl evaluate RUN --clone``, and every sweep cell that clones).
+CLONE_FILE = "clone.safetensors"
+#: ``phirl evaluate RUN --clone``'s result, beside the final policy's ``eval.json``.
+CLONE_EVAL_FILE = "eval_clone.json"
 #: The demos a run's behaviour cloning uses when ``bc_keep`` < 1: every demo's name and score under the
 #: warmed-up reward, best first, and which were kept (a resumed run reads its choice back from here).
 BC_DEMOS_FILE = "bc_demos.json"

@@ -50,7 +50,7 @@ from phirl_gym.periodic import (
 from phirl_gym.progress import Mode, ProgressCallback
 from phirl_gym.replay import PHIRLReplayBuffer
 from phirl_gym.run_demos import cloned_demos
-from phirl_gym.run_files import ACTOR_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
+from phirl_gym.run_files import ACTOR_FILE, CLONE_FILE, CONFIG_FILE, REWARD_FILE, read_run_config
 from phirl_gym.sac import DemoSAC
 from phirl_gym.settings import ENV_REWARD_METHODS, RunConfig
 from phirl_gym.training_stats import TrainingStatsCallback
@@ -176,6 +176,8 @@ def _build(config: RunConfig, run_dir: Path, checkpoint: Checkpoint | None) -> R
         model = checkpoint.load_model(DemoSAC if config.algo == "sac" else PPO, env)
     if (term := side.prepare(model, fresh=checkpoint is None)) is not None:
         stateful["bc"] = term
+    if checkpoint is None and isinstance(model, SAC) and config.demos.bc_steps > 0:
+        save_actor(model, run_dir / CLONE_FILE)  # the clone, to evaluate as the final policy is
     if checkpoint is not None:
         checkpoint.restore(model, env, stateful)
     return Run(config, side.trainer, env, model, rounds, evals, stateful)

@@ -145,3 +145,49 @@ def test_a_run_with_only_its_actor_left_evaluates_as_with_its_policy(tiny_data, 
     (run / "actor.safetensors").write_bytes(b"not a tensor file")
     with pytest.raises(ConfigError, match=r"actor\.safetensors"):
         evaluate_run(run, episodes=1)
+
+
+def test_a_run_keeps_the_clone_it_started_from_and_evaluates_it_as_its_final_policy(
+    tiny_data, tmp_path, capsys
+):
+    from safetensors.numpy import load_file
+
+    from phirl_gym.cli import main
+    from phirl_gym.errors import ConfigError
+    from phirl_gym.evaluate import evaluate_run
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import train
+
+    data, ann = tiny_data
+    base = {
+        "env": "pointlift",
+        "dataset": str(data),
+        "annotations": str(ann),
+        "timesteps": 400,
+        "eval_every": 0,
+    }
+    # no gradient step before step 1000: the final actor is the clone itself
+    frozen = train(
+        RunConfig.of(**base, bc_steps=50, algo_kwargs={"learning_starts": 1000}),
+        tmp_path / "f",
+        progress=False,
+    )
+    clone, final = load_file(frozen / "clone.safetensors"), load_file(frozen / "actor.safetensors")
+    assert clone.keys() == final.keys() and all((clone[k] == final[k]).all() for k in clone)
+    played = evaluate_run(frozen, episodes=3, seed=5, clone=True)
+    assert played["policy"] == "clone" and (frozen / "eval_clone.json").exists()
+    assert played["episode_env_rewards"] == evaluate_run(frozen, episodes=3, seed=5)["episode_env_rewards"]
+    assert main(["evaluate", str(frozen), "--clone", "--episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "(its clone)" in out and "wrote eval_clone.json" in out
+    # SAC's updates move the actor away from the clone kept at step 0
+    trained = train(
+        RunConfig.of(**base, bc_steps=50, algo_kwargs={"learning_starts": 100}),
+        tmp_path / "t",
+        progress=False,
+    )
+    clone, final = load_file(trained / "clone.safetensors"), load_file(trained / "actor.safetensors")
+    assert any((clone[k] != final[k]).any() for k in clone)
+    bare = train(RunConfig.of(**base), tmp_path / "bare", progress=False)
+    with pytest.raises(ConfigError, match=r"bare: no clone\.safetensors"):
+        evaluate_run(bare, episodes=1, clone=True)

@@ -42,6 +42,7 @@ KEPT_SUFFIXES = {".toml", ".md", ".json", ".csv"}
 PER_CELL = {
     "config.json",
     "eval.json",
+    "eval_clone.json",
     "cell.json",
     "eval_curve.csv",
     "metrics.csv",

@@ -191,7 +191,30 @@ def test_a_run_is_scored_against_the_clone_it_started_from(at_end, final, gain, 
     assert result["clone_at_end"] == at_end[0] and result["holds_best"] is holds
     assert result["from_clone"] == pytest.approx(gain)
     alone = {"final": {"success_at_end_rate": 0.5}, "curve": {"timesteps": [0], "success_at_end_rate": [0.5]}}
-    assert from_clone(alone) == {"clone_at_end": None, "from_clone": None, "holds_best": None}
+    assert set(from_clone(alone).values()) == {None}
+    kept = from_clone(
+        {"final": {"success_at_end_rate": final}, "curve": curve, "clone": {"success_at_end_rate": 0.3}}
+    )
+    assert kept["clone_at_end"] == 0.3 and kept["clone_as_final"] and not result["clone_as_final"]
+    assert kept["from_clone"] == pytest.approx(final - 0.3)
+
+
+def test_a_cell_that_starts_from_a_clone_evaluates_it_on_the_final_policy_s_episodes(tiny_data, tmp_path):
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.sweep.runner import Files, run_cell
+
+    data, ann = tiny_data
+    fields = {"env": "pointlift", "dataset": str(data), "timesteps": 300, "eval_every": 0, "bc_steps": 50}
+    config = RunConfig.of(**fields, method="airl", annotations=str(ann))
+    result = run_cell(
+        config.resolved().flat(), str(tmp_path / "cell"), 3, Files(str(data), str(ann)), 4, "tune"
+    )
+    assert result["clone"]["episodes"] == 3 and set(result["clone"]) == set(result["final"])
+    assert not (tmp_path / "cell" / "clone.safetensors").exists()  # a tuning cell keeps only its reward
+    bare = RunConfig.of(**{**fields, "bc_steps": 0}, method="airl", annotations=str(ann))
+    assert "clone" not in run_cell(
+        bare.resolved().flat(), str(tmp_path / "bare"), 3, Files(str(data), str(ann))
+    )
 
 
 def test_the_report_says_how_many_seeds_kept_their_clone():

@@ -264,21 +264,22 @@ def _clone_table(groups: dict[str, Any]) -> list[str]:
     lines = [
         "## From the clone",
         "",
-        "The clone is the curve's evaluation at step 0 (the run's evaluation episodes); the final policy's "
-        f"figure is the final evaluation's. Not below: final at-end success at least the clone's minus "
+        "The clone is evaluated as the final policy is, on the same episodes (cells run before clones were "
+        "kept: the curve's evaluation at step 0, the run's evaluation episodes; the last column counts "
+        "the seeds evaluated the first way). Not below: final at-end success at least the clone's minus "
         f"{CLONE_TOLERANCE:g}. Holding: every evaluation of the last third of training at or above "
         f"{HOLD_FRACTION:g} of the run's best (at the end).",
         "",
         "| group | clone at the end | final at the end | final − clone [95% CI] | seeds not below their "
-        "clone | seeds holding their best |",
-        "|---|---|---|---|---|---|",
+        "clone | seeds holding their best | clone evaluated as the final |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, g in started.items():
         lines.append(
             f"| {name} | {_fmt(g['clone_at_end'])} | {_fmt(g['success_at_end'])} | "
             f"{_with_ci(g['from_clone'], g['from_clone_ci95'], '+.2f')} | "
             f"{g['seeds_not_below_clone']}/{g['clone_seeds']} | "
-            f"{g['seeds_holding_best']}/{g['clone_seeds']} |"
+            f"{g['seeds_holding_best']}/{g['clone_seeds']} | {g['clone_as_final_seeds']}/{g['clone_seeds']} |"
         )
     return [*lines, ""]
 

@@ -22,6 +22,7 @@ from typing import Any
 from phirl_gym.checkpoints import POINTER
 from phirl_gym.data import write_atomic
 from phirl_gym.errors import ConfigError
+from phirl_gym.run_files import CLONE_FILE, REWARD_FILE
 from phirl_gym.sweep.grid import FILES_FILE, Cell, Grid
 from phirl_gym.sweep.prereg import git, preregistration
 
@@ -96,7 +97,14 @@ def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print_n
 #: What a finished cell of a tuning or test grid keeps beside its results (the rest is deleted, so the
 #: folder can be committed): the reward net, and for a test cell the actor ``phirl evaluate`` replays.
 _KEPT_WEIGHTS = {"tune": ("reward.safetensors",), "test": ("reward.safetensors", "actor.safetensors")}
-_WEIGHTS = ("policy.zip", "policy_best.zip", "trainer.safetensors", "actor.safetensors", "reward.safetensors")
+_WEIGHTS = (
+    "policy.zip",
+    "policy_best.zip",
+    "trainer.safetensors",
+    "actor.safetensors",
+    "reward.safetensors",
+    CLONE_FILE,
+)
 
 
 def run_cell(
@@ -109,6 +117,9 @@ def run_cell(
     commit: str | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) one cell, evaluate its final policy and its reward's alignment; write cell.json.
+
+    A run that started from a clone has the clone evaluated too, with the same episodes and seed
+    (``clone`` in ``cell.json``), so the two compare start state for start state.
 
     Args:
         config: The cell's RunConfig fields.
@@ -124,30 +135,30 @@ def run_cell(
     from phirl_gym.alignment import run_alignment
     from phirl_gym.checkpoints import has_checkpoint
     from phirl_gym.evaluate import evaluate_run
-    from phirl_gym.run_files import REWARD_FILE
     from phirl_gym.settings import RunConfig
     from phirl_gym.train import train
 
     run, start = Path(run_dir), time.perf_counter()
     train(RunConfig.from_dict(config), run, resume=has_checkpoint(run), progress=False)
     evaluation = evaluate_run(run, episodes=episodes, seed=eval_seed)
+    fields = ("episodes", "success_count", "success_rate", "success_at_end_rate", "env_reward_mean")
     curve = np.genfromtxt(run / "eval_curve.csv", delimiter=",", names=True, ndmin=1)
     columns = [
         c for c in ("success_rate", "success_at_end_rate", "env_reward_mean") if c in curve.dtype.names
     ]
     result = {
-        "final": {
-            k: evaluation[k]
-            for k in ("episodes", "success_count", "success_rate", "success_at_end_rate", "env_reward_mean")
-        },
+        "final": {k: evaluation[k] for k in fields},
         "curve": {name: curve[name].tolist() for name in ("timesteps", *columns)},
-        "seconds": round(time.perf_counter() - start, 1),
         **({"eval_seed": eval_seed, "commit": commit} if phase else {}),
     }
+    if (run / CLONE_FILE).exists():
+        clone = evaluate_run(run, episodes=episodes, seed=eval_seed, clone=True)
+        result["clone"] = {k: clone[k] for k in fields}
     # BC and SAC on the env's reward learn none; GAIL's reads actions, not the states progress is of
     ranks = (run / REWARD_FILE).exists() and config.get("method") != "gail"
     if files.heldout_dataset and files.heldout_annotations and ranks:
         result["alignment"] = run_alignment(run, files.heldout_dataset, files.heldout_annotations)
+    result["seconds"] = round(time.perf_counter() - start, 1)
     write_atomic(run / CELL_FILE, json.dumps(result, indent=2))
     remove_checkpoints(run)
     if phase:

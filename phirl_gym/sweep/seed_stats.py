@@ -45,28 +45,35 @@ def _ci95(values: list[float]) -> tuple[float, float]:
 
 
 def from_clone(result: dict[str, Any]) -> dict[str, Any]:
-    """What a run did to the clone it started from, read from its curve's at-end success.
+    """What a run did to the clone it started from, in at-end success.
 
-    The clone's figure is the curve's evaluation at step 0 (the run's ``eval_episodes``). A run without
-    one (no evaluation at step 0, or nothing after it: a clone alone) gets None for all three.
+    The clone's figure is its evaluation with the final policy's episodes and seed (``clone`` in
+    ``cell.json``), or, for cells run before clones were kept, the curve's evaluation at step 0 (the run's
+    ``eval_episodes``, from another seed). A run with neither, or with nothing after step 0 (a clone
+    alone), gets None for every figure.
 
     Returns:
         ``clone_at_end``: the clone's at-end success; ``from_clone``: the final policy's at-end success
         minus it; ``holds_best``: whether every evaluation of the last third of training kept
-        :data:`HOLD_FRACTION` of the run's best one.
+        :data:`HOLD_FRACTION` of the run's best one; ``clone_as_final``: whether the clone's figure is
+        from the final policy's protocol.
     """
+    none = {"clone_at_end": None, "from_clone": None, "holds_best": None, "clone_as_final": None}
     curve = result["curve"]
     steps = np.asarray(curve["timesteps"], float)
     at_end = curve.get("success_at_end_rate")
     final = result["final"].get("success_at_end_rate")
     if at_end is None or final is None or len(steps) < 2 or steps[0] != 0:
-        return {"clone_at_end": None, "from_clone": None, "holds_best": None}
+        return none
     at_end = np.asarray(at_end, float)
+    kept = (result.get("clone") or {}).get("success_at_end_rate")
+    clone = float(at_end[0]) if kept is None else float(kept)
     last_third = at_end[steps >= steps.max() * 2 / 3]
     return {
-        "clone_at_end": float(at_end[0]),
-        "from_clone": float(final - at_end[0]),
+        "clone_at_end": clone,
+        "from_clone": float(final - clone),
         "holds_best": bool(last_third.min() >= HOLD_FRACTION * at_end.max()),
+        "clone_as_final": kept is not None,
     }
 
 
@@ -147,6 +154,7 @@ def _clone_group(seeds: list[dict[str, Any]]) -> dict[str, Any]:
     gains = [s["from_clone"] for s in started]
     return {
         "clone_seeds": len(started),
+        "clone_as_final_seeds": sum(bool(s["clone_as_final"]) for s in started),
         "clone_at_end": _mean([s["clone_at_end"] for s in started]),
         "from_clone": _mean(gains),
         "from_clone_ci95": bootstrap_ci(gains),
