@@ -27,8 +27,6 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import Actor
 from torch.nn import functional
 
-from phirl_gym.sac_policy import min_q
-
 
 @dataclass(frozen=True)
 class Changes:
@@ -54,16 +52,22 @@ def _entropy_coefficient(model: SAC, log_prob: torch.Tensor, losses: list[float]
 
 
 def _next_value(model: SAC, changes: Changes, next_obs: torch.Tensor, ent_coef: torch.Tensor) -> torch.Tensor:
-    """The next states' soft value under the target critics (no gradient), ``(batch, 1)``."""
+    """The next states' soft value under the target critics (no gradient), ``(batch, 1)``.
+
+    With an ensemble's subset, the clone's action is valued by the same subset as the actor's.
+    """
     next_actions, next_log_prob = model.actor.action_log_prob(next_obs)
     q_values = torch.cat(model.critic_target(next_obs, next_actions), dim=1)
+    chosen = None
     if changes.critic_subset is not None and changes.critic_subset < q_values.shape[1]:
         chosen = torch.randperm(q_values.shape[1], device=q_values.device)[: changes.critic_subset]
         q_values = q_values[:, chosen]
     value = torch.min(q_values, dim=1, keepdim=True).values - ent_coef * next_log_prob.reshape(-1, 1)
     if changes.clone_actor is not None:
-        cloned = min_q(model.critic_target, next_obs, changes.clone_actor(next_obs, deterministic=True))
-        value = torch.maximum(value, cloned)
+        proposed = changes.clone_actor(next_obs, deterministic=True)
+        cloned = torch.cat(model.critic_target(next_obs, proposed), dim=1)
+        cloned = cloned if chosen is None else cloned[:, chosen]
+        value = torch.maximum(value, torch.min(cloned, dim=1, keepdim=True).values)
     return value
 
 

@@ -106,6 +106,26 @@ def test_the_target_is_the_minimum_over_a_fresh_random_subset_and_the_actor_foll
     assert _actor_loss(model, Changes(), obs, actions, log_prob, zero).item() == -1.0
 
 
+def test_with_an_ensemble_s_subset_the_clone_s_action_is_valued_by_the_same_subset():
+    model = DemoSAC(
+        "MlpPolicy", ENV, seed=0, critic_subset=2, policy_kwargs={"net_arch": [8], "n_critics": 5}
+    )
+    marker = 0.99  # the clone's action; the actor's sampled ones are never exactly this
+
+    def clone_actor(obs, deterministic=True):
+        return torch.full((len(obs), 4), marker)
+
+    def values(obs, actions):  # each Q-network values the clone's action 0.5 above the actor's
+        offset = 0.5 if bool(torch.all(actions == marker)) else 0.0
+        return tuple(torch.full((len(obs), 1), v + offset) for v in (1.0, 2.0, 3.0, 4.0, 5.0))
+
+    model.critic_target.forward = values
+    obs, zero = torch.zeros((1, *model.observation_space.shape)), torch.tensor(0.0)
+    changes = Changes(critic_subset=2, clone_actor=clone_actor)
+    seen = {_next_value(model, changes, obs, zero).item() for _ in range(200)}
+    assert seen == {1.5, 2.5, 3.5, 4.5}  # the clone's minimum over the actor's subset, never over all five
+
+
 @pytest.mark.parametrize("subset", [0, 3, True, 1.5])
 def test_a_subset_the_ensemble_cannot_give_is_refused_by_name(subset):
     with pytest.raises(
