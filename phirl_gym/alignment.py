@@ -15,7 +15,12 @@ numbers summarise the agreement:
   agreement with the oracle bounds the first two (``experiments/alignment_ceiling.py``);
 - ``success_over_failure``: the fraction of (successful, failed) demo pairs in which the successful demo
   earns the higher return over its annotated span (None without both kinds). A demo is successful when
-  its ``success`` attribute says so, else when its final progress is at least 90.
+  its ``success`` attribute says so, else when its final progress is at least 90;
+- ``parts``: the segment returns split in two, the potential part ``Σ γh' − h`` (unclipped; zero for
+  the kinds that pay no shaping, ``g`` and ``gail``) and the rest (the ``g`` part: ``Σ g`` or
+  ``Σ log σ(g)``, with any level the kind pays), each with its spread over the segments (standard
+  deviation) and its ρ with the progress gained, by the labels and by the oracle. The segment ρ follows
+  the wider part, so this says which part holds it down.
 """
 
 from __future__ import annotations
@@ -33,17 +38,43 @@ from phirl_gym.config import TrainerConfig
 from phirl_gym.data import load_annotations, read_robomimic, write_atomic
 from phirl_gym.data.annotate import oracle_at_boundaries
 from phirl_gym.errors import ConfigError, DatasetError
+from phirl_gym.reward_kinds import SHAPED_KINDS
 from phirl_gym.run_files import REWARD_FILE, read_run_config
 from phirl_gym.wrappers import learned_reward, run_reward_kind
 
 
 def demo_terms(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> tuple[Any, Any]:
     """Segment returns and boundary potentials of one demo."""
+    return _segment_returns(net, kind, states, boundaries), net.potential(states[boundaries])
+
+
+def _segment_returns(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> Any:
     span = states[boundaries[0] : boundaries[-1] + 1]
     per_step = learned_reward(net, kind, span[:-1], span[1:], np.zeros(len(span) - 1, np.float32))
     edges = boundaries - boundaries[0]
-    returns = np.add.reduceat(per_step, edges[:-1]) if len(per_step) else np.zeros(0)
-    return returns, net.potential(states[boundaries])
+    return np.add.reduceat(per_step, edges[:-1]) if len(per_step) else np.zeros(0)
+
+
+def _potential_part(net: RewardNet, kind: str, states: np.ndarray, boundaries: np.ndarray) -> Any:
+    """Each segment's ``Σ γh' − h`` (``f``'s return less ``g``'s), or zero if ``kind`` pays no shaping."""
+    if kind not in SHAPED_KINDS:
+        return np.zeros(len(boundaries) - 1)
+    return _segment_returns(net, "f", states, boundaries) - _segment_returns(net, "g", states, boundaries)
+
+
+def _parts(
+    returns: list[float], potential: list[float], gains: list[float], true_gains: list[float] | None
+) -> dict[str, dict[str, float | None]]:
+    """The spread and ρ (labels, oracle) of the potential part and of the rest of the segment returns."""
+    split = {"potential": np.asarray(potential), "g": np.asarray(returns) - np.asarray(potential)}
+    return {
+        name: {
+            "spread": float(np.std(values)) if len(values) else None,
+            "rho": _spearman(list(values), gains),
+            "rho_oracle": _spearman(list(values), true_gains) if true_gains is not None else None,
+        }
+        for name, values in split.items()
+    }
 
 
 def alignment(
@@ -68,12 +99,13 @@ def alignment(
     keys = obs_keys or net.obs_keys
     threshold = TrainerConfig.success_threshold
     seg_returns, gains, potentials, levels, totals, outcomes = [], [], [], [], [], []
-    true_gains, true_levels = [], []
+    true_gains, true_levels, potential_part = [], [], []
     for name, ann in annotations.demos.items():
         states = dataset.demo_states(name, keys)
         boundaries, progress = np.asarray(ann.boundaries()), np.asarray(ann.progress(), np.float64)
         returns, h = demo_terms(net, kind, states, boundaries)
         seg_returns.extend(returns)
+        potential_part.extend(_potential_part(net, kind, states, boundaries))
         gains.extend(np.diff(progress))
         potentials.extend(h)
         levels.extend(progress)
@@ -97,6 +129,7 @@ def alignment(
         "potential_rho_oracle": _spearman(potentials, true_levels) if oracle is not None else None,
         "success_over_failure": float(np.mean(pairs)) if pairs else None,
         "worst_success_minus_best_failure": (min(won) - max(lost)) if won and lost else None,
+        "parts": _parts(seg_returns, potential_part, gains, true_gains if oracle is not None else None),
     }
 
 

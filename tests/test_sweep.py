@@ -199,6 +199,20 @@ def test_a_run_is_scored_against_the_clone_it_started_from(at_end, final, gain, 
     assert kept["from_clone"] == pytest.approx(final - 0.3)
 
 
+def test_the_report_says_which_part_of_the_segment_returns_follows_progress():
+    from phirl_gym.sweep.report import _parts_table
+    from phirl_gym.sweep.seed_stats import group_stats, seed_stats
+
+    final = {"success_rate": 1.0, "success_count": 3, "episodes": 3, "env_reward_mean": 1.0}
+    parts = {"g": {"spread": 6.0, "rho_oracle": 0.3}, "potential": {"spread": 1.5, "rho_oracle": 0.8}}
+    cell = {"final": final, "curve": {"timesteps": [0], "success_rate": [1.0]}}
+    seeds = [seed_stats({**cell, "alignment": {"segment_rho_oracle": 0.5, "parts": parts}})] * 2
+    group = group_stats(seeds, failed=0)
+    assert group["g_over_potential_spread"] == 4.0 and group["potential_part_rho_oracle"] == 0.8
+    assert "| mh/phirl | 0.50 | 0.80 | 0.30 | 4.0 |" in _parts_table({"mh/phirl": group})
+    assert _parts_table({"mh/bc": group_stats([seed_stats(cell)], failed=0)}) == []
+
+
 def test_a_cell_that_starts_from_a_clone_evaluates_it_on_the_final_policy_s_episodes(tiny_data, tmp_path):
     from phirl_gym.settings import RunConfig
     from phirl_gym.sweep.runner import Files, run_cell

@@ -236,6 +236,15 @@ def test_alignment_scores_against_the_oracle_it_reads_by_replaying_the_states(ti
     scored = alignment(net, data, ann, oracle=oracle)
     assert scored["segment_rho_oracle"] != scored["segment_rho"]
     assert alignment(net, data, ann)["segment_rho_oracle"] is None
+    # f's segment returns split into Σ g and the potential part; g's have no potential part
+    only_g = alignment(net, data, ann, kind="g", oracle=oracle)
+    assert scored["parts"]["g"]["rho_oracle"] == pytest.approx(only_g["segment_rho_oracle"])
+    assert scored["parts"]["g"]["rho"] == pytest.approx(only_g["segment_rho"])
+    assert scored["parts"]["potential"]["spread"] > 0 and only_g["parts"]["potential"]["spread"] == 0.0
+    assert (
+        only_g["parts"]["potential"]["rho"] is None
+        and own["parts"]["potential"]["rho_oracle"] == (own["parts"]["potential"]["rho"])
+    )
 
 
 def test_the_paper_reading_stays_available_beside_the_measured_defaults():

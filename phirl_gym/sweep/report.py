@@ -15,7 +15,8 @@ interval (seeds resampled within each group) and Welch's test over the seed mean
 each method's configurations by the grid's ``select`` rule and names the winners; a test report names the
 commit it was registered at and leaves out, by name, every cell :func:`~phirl_gym.sweep.prereg.refused_cells`
 refuses. Both add, for groups whose runs start from a clone evaluated at step 0, what the runs did to it
-("From the clone"). The figures themselves are :mod:`~phirl_gym.sweep.seed_stats`'.
+("From the clone"), and for the learned rewards the held-out segment returns split into the potential
+part and the ``g`` part ("Where the segment ρ comes from"). The figures themselves are :mod:`~phirl_gym.sweep.seed_stats`'.
 """
 
 from __future__ import annotations
@@ -284,6 +285,28 @@ def _clone_table(groups: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _parts_table(groups: dict[str, Any]) -> list[str]:
+    """Each learned reward's held-out segment returns split into the potential part and the ``g`` part."""
+    split = {name: g for name, g in groups.items() if g["g_over_potential_spread"] is not None}
+    if not split:
+        return []
+    lines = [
+        "## Where the segment ρ comes from",
+        "",
+        "Each held-out segment's return is the potential part `Σ γh' − h` plus the `g` part (the rest); "
+        "the segment ρ follows the wider one. ρ is against the oracle's progress gained.",
+        "",
+        "| group | segment ρ | potential part ρ | `g` part ρ | `g` part's spread / potential part's |",
+        "|---|---|---|---|---|",
+    ]
+    for name, g in split.items():
+        lines.append(
+            f"| {name} | {_fmt(g['segment_rho_oracle'])} | {_fmt(g['potential_part_rho_oracle'])} | "
+            f"{_fmt(g['g_part_rho_oracle'])} | {_fmt(g['g_over_potential_spread'], '.1f')} |"
+        )
+    return [*lines, ""]
+
+
 def _tuning_table(tuning: dict[str, Any]) -> list[str]:
     lines = []
     for name, t in tuning.items():
@@ -327,7 +350,8 @@ def _phase_markdown(grid: Grid, results: dict[str, Any]) -> str:
             else "Pre-registration: no record (no cell has run).",
             "",
         ]
-    lines += [*_phase_table(results["groups"]), "", *_clone_table(results["groups"])]
+    groups = results["groups"]
+    lines += [*_phase_table(groups), "", *_clone_table(groups), *_parts_table(groups)]
     if results.get("tuning"):
         lines += ["## Winners", "", *_tuning_table(results["tuning"])]
     if results["comparisons"]:

@@ -33,6 +33,8 @@ _ALIGNMENT = (
     "potential_rho_oracle",
     "success_over_failure",
 )
+#: The split of the segment returns a group reports, averaged over seeds (:func:`_parts`).
+_PARTS = ("potential_part_rho_oracle", "g_part_rho_oracle", "g_over_potential_spread")
 
 
 def _ci95(values: list[float]) -> tuple[float, float]:
@@ -77,6 +79,21 @@ def from_clone(result: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _parts(align: dict[str, Any]) -> dict[str, Any]:
+    """The held-out split of the segment returns (``phirl alignment``'s ``parts``), None where absent.
+
+    Each part's ρ against the oracle, and the ratio of the ``g`` part's spread to the potential part's.
+    """
+    parts = align.get("parts") or {}
+    g, potential = parts.get("g") or {}, parts.get("potential") or {}
+    wide, narrow = g.get("spread"), potential.get("spread")
+    return {
+        "potential_part_rho_oracle": potential.get("rho_oracle"),
+        "g_part_rho_oracle": g.get("rho_oracle"),
+        "g_over_potential_spread": wide / narrow if wide is not None and narrow else None,
+    }
+
+
 def seed_stats(result: dict[str, Any]) -> dict[str, Any]:
     """One finished cell's figures (its ``cell.json``)."""
     steps = np.asarray(result["curve"]["timesteps"], float)
@@ -96,6 +113,7 @@ def seed_stats(result: dict[str, Any]) -> dict[str, Any]:
         "held_after_solved": float(success[solved[0] :].mean()) if len(solved) else None,
         **from_clone(result),
         **{k: align.get(k) for k in _ALIGNMENT},
+        **_parts(align),
     }
 
 
@@ -182,7 +200,7 @@ def group_stats(seeds: list[dict[str, Any]], failed: int) -> dict[str, Any]:
         "steps_to_solved": _mean(reached),
         "solved_seeds": len(reached),
         "best_of_run": _mean([s["best_of_run"] for s in seeds]),
-        **{k: _mean([s[k] for s in seeds]) for k in ("held_after_solved", *_ALIGNMENT)},
+        **{k: _mean([s[k] for s in seeds]) for k in ("held_after_solved", *_ALIGNMENT, *_PARTS)},
         **_clone_group(seeds),
         "ci95": {k: bootstrap_ci([s[k] for s in seeds if s[k] is not None]) for k in METRICS},
         "per_seed": seeds,
