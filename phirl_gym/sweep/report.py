@@ -16,7 +16,8 @@ each method's configurations by the grid's ``select`` rule and names the winners
 commit it was registered at and leaves out, by name, every cell :func:`~phirl_gym.sweep.prereg.refused_cells`
 refuses. Both add, for groups whose runs start from a clone evaluated at step 0, what the runs did to it
 ("From the clone"), and for the learned rewards the held-out segment returns split into the potential
-part and the ``g`` part ("Where the segment ρ comes from"). The figures themselves are :mod:`~phirl_gym.sweep.seed_stats`'.
+part and the ``g`` part ("Where the segment ρ comes from"). The figures themselves are
+:mod:`~phirl_gym.sweep.seed_stats`'.
 """
 
 from __future__ import annotations
