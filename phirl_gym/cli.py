@@ -215,6 +215,7 @@ def _annotate(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from phirl_gym.sweep import run_sweep, write_report
     from phirl_gym.sweep.options import grid_from_options
+    from phirl_gym.sweep.tables import check_compactable, compact
 
     grid = grid_from_options(
         args.grid,
@@ -226,14 +227,22 @@ def _sweep(args: argparse.Namespace) -> int:
         args.config,
         args.heldout,
     )
+    if args.compact:
+        check_compactable(grid, args.out, finished=False)
     if not args.report_only:
         _check(args.workers is None or args.workers >= 1, "--workers", f"must be >= 1, got {args.workers}")
         run_sweep(grid, args.out, address=args.address, workers=args.workers, grid_file=args.grid)
     elif not Path(args.out).is_dir():
         raise ConfigError(f"--out: {args.out} is not a sweep folder (nothing to report)")
-    report = write_report(grid, args.out)
+    if args.compact:
+        check_compactable(grid, args.out)
+    report = write_report(grid, args.out, plots=not args.compact)
     print((Path(args.out) / "report.md").read_text())
-    print(f"wrote {args.out}/report.md, report.json and {len(report['plots'])} plot(s)")
+    tables = "".join(f", {name}" for name in report["tables"])
+    print(f"wrote {args.out}/report.md, report.json{tables} and {len(report['plots'])} plot(s)")
+    if args.compact:
+        removed = compact(grid, args.out)
+        print(f"compacted {args.out}: removed {len(removed)} folders and plots (the cells' files, the data)")
     return 0
 
 
@@ -275,6 +284,11 @@ def _add_experiment_parsers(sub: Any) -> None:
     sweep.add_argument("--address", help="an existing Ray cluster (default: a local one)")
     sweep.add_argument("--workers", type=int, metavar="N", help="parallel runs (default: the cores)")
     sweep.add_argument("--report-only", action="store_true", help="only aggregate the finished cells")
+    sweep.add_argument(
+        "--compact",
+        action="store_true",
+        help="then keep only the grid, the report and cells.csv / curves.csv (a probe's record; not a test)",
+    )
     sweep.set_defaults(handler=_sweep)
 
     alignment = sub.add_parser("alignment", help="agreement of a run's learned reward with progress labels")

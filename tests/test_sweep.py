@@ -259,3 +259,61 @@ def test_seed_statistics_of_a_curve_that_rises_drops_and_recovers():
     assert stats["stable"] and stats["best_of_run"] == 1.0
     never = seed_stats({"final": final, "curve": {"timesteps": [1, 2], "success_rate": [0.1, 0.5]}})
     assert never["steps_to_solved"] is None and never["held_after_solved"] is None and not never["stable"]
+
+
+def _finished_cell(run, success):
+    """A finished cell's files as run_cell leaves them (a clone evaluated, the alignment split in parts)."""
+    run.mkdir(parents=True)
+    final = {"episodes": 3, "success_count": 3, "success_rate": success, "env_reward_mean": 1.0}
+    parts = {"g": {"spread": 6.0, "rho_oracle": 0.3}, "potential": {"spread": 1.5, "rho_oracle": 0.8}}
+    cell = {
+        "final": final,
+        "curve": {"timesteps": [0, 300], "success_rate": [0.0, success]},
+        "clone": {**final, "success_rate": 0.0},
+        "alignment": {"segment_rho": 0.5, "parts": parts},
+        "seconds": 12.5,
+    }
+    (run / "cell.json").write_text(json.dumps(cell))
+    (run / "eval.json").write_text(json.dumps({**final, "seed": 0, "episode_successes": [True] * 3}))
+    (run / "eval_curve.csv").write_text(f"timesteps,success_rate\n0,0.0\n300,{success}\n")
+    (run / "reward.safetensors").write_bytes(b"weights")
+
+
+def test_a_finished_probe_compacts_to_its_report_and_two_tables(tmp_path, capsys):
+    import csv
+
+    grid_file, out = tmp_path / "grid.json", tmp_path / "probe"
+    grid_file.write_text(json.dumps(TINY))
+    _finished_cell(out / "ph/phirl/seed0", 1.0)
+    (out / "data").mkdir()
+    (out / "data" / "ph_data0.hdf5").write_bytes(b"demos")
+    args = ["sweep", str(grid_file), "--out", str(out), "--report-only", "--compact"]
+    assert main(args) == 2  # the AIRL cell has not finished: nothing is removed
+    assert "--compact: 1 cells have not finished (first: ph/airl/seed0)" in capsys.readouterr().err
+    assert (out / "ph/phirl/seed0/cell.json").exists() and (out / "data").exists()
+    _finished_cell(out / "ph/airl/seed0", 0.5)
+    (out / "curves_ph.png").write_bytes(b"\x89PNG")
+    assert main(args) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["cells.csv", "curves.csv", "report.json", "report.md"]
+    assert "![" not in (out / "report.md").read_text()
+    with open(out / "cells.csv", newline="") as f:
+        cells = {row["cell"]: row for row in csv.DictReader(f)}
+    assert set(cells) == {"ph/phirl/seed0", "ph/airl/seed0"}
+    row = cells["ph/airl/seed0"]
+    assert (row["success_rate"], row["seconds"], row["clone_success_rate"]) == ("0.5", "12.5", "0.0")
+    assert row["alignment_parts_g_spread"] == "6.0" and "episode_successes" not in row
+    with open(out / "curves.csv", newline="") as f:
+        curves = list(csv.DictReader(f))
+    assert [(r["cell"], r["timesteps"]) for r in curves][:2] == [
+        ("ph/phirl/seed0", "0"),
+        ("ph/phirl/seed0", "300"),
+    ]
+
+
+def test_a_test_grid_is_never_compacted(tmp_path):
+    from types import SimpleNamespace
+
+    from phirl_gym.sweep.tables import check_compactable
+
+    with pytest.raises(ConfigError, match="a test grid keeps every cell's files"):
+        check_compactable(SimpleNamespace(phase="test"), tmp_path, finished=False)

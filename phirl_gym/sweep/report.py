@@ -48,6 +48,7 @@ from phirl_gym.sweep.seed_stats import (
     seed_stats,
     welch_p,
 )
+from phirl_gym.sweep.tables import write_tables
 
 
 def _comparisons(groups: dict[str, Any], contrasts: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
@@ -454,18 +455,16 @@ def _reward_plots(grid: Grid, root: Path) -> list[str]:
     return plots
 
 
-def write_report(grid: Grid, out: str | Path) -> dict[str, Any]:
-    """Write ``report.md``, ``report.json`` and ``curves_<dataset>[_<variant>].png``; returns the results."""
+def write_report(grid: Grid, out: str | Path, plots: bool = True) -> dict[str, Any]:
+    """Write ``report.md``, ``report.json``, the tables and the plots; returns the results.
+
+    The tables are :func:`~phirl_gym.sweep.tables.write_tables`'; the plots are
+    ``curves_<dataset>[_<variant>].png`` and the learned rewards along the held-out demos (``plots=False``:
+    none, and the report names none).
+    """
     root = Path(out)
     results = collect_results(grid, root)
-    by_plot: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(dict)
-    for group, runs in results["curves"].items():
-        by_plot[group.rsplit("/", 1)[0]][group] = runs
-    plots = [
-        str(_plot(name, curves, root / f"curves_{name.replace('/', '_')}.png").name)
-        for name, curves in by_plot.items()
-    ]
-    plots += _reward_plots(grid, root)
+    drawn = _plots(grid, root, results["curves"]) if plots else []
     report = {
         "grid": {
             "env": grid.env,
@@ -478,12 +477,25 @@ def write_report(grid: Grid, out: str | Path) -> dict[str, Any]:
         "groups": results["groups"],
         "pairs": results["pairs"],
         **{k: results[k] for k in ("comparisons", "refused", "tuning", "preregistration") if k in results},
-        "plots": plots,
+        "plots": drawn,
+        "tables": write_tables(grid, root),
     }
     write_atomic(root / "report.json", json.dumps(report, indent=2))
     text = _phase_markdown(grid, results) if grid.phase else _markdown(grid, results)
-    write_atomic(root / "report.md", text + "".join(f"\n![{p}]({p})\n" for p in plots))
+    write_atomic(root / "report.md", text + "".join(f"\n![{p}]({p})\n" for p in drawn))
     return report
+
+
+def _plots(grid: Grid, root: Path, curves: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """The learning-curve plots (one per dataset and variant) and the held-out reward plots; their names."""
+    by_plot: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(dict)
+    for group, runs in curves.items():
+        by_plot[group.rsplit("/", 1)[0]][group] = runs
+    names = [
+        str(_plot(name, runs, root / f"curves_{name.replace('/', '_')}.png").name)
+        for name, runs in by_plot.items()
+    ]
+    return names + _reward_plots(grid, root)
 
 
 __all__ = ["collect_results", "write_report"]
