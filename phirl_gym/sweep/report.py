@@ -14,7 +14,7 @@ every PHIRL group with every other group of its dataset: the difference of the m
 interval (seeds resampled within each group) and Welch's test over the seed means. A tuning report ranks
 each method's configurations by the grid's ``select`` rule and names the winners; a test report names the
 commit it was registered at and leaves out, by name, every cell :func:`~phirl_gym.sweep.prereg.refused_cells`
-refuses. Both add, for groups whose runs start from a clone evaluated at step 0, what the runs did to it
+refuses. Both add, for groups whose runs start from a clone, what the runs did to it
 ("From the clone"), and for the learned rewards the held-out segment returns split into the potential
 part and the ``g`` part ("Where the segment ρ comes from"). The figures themselves are
 :mod:`~phirl_gym.sweep.seed_stats`'.
@@ -260,7 +260,7 @@ def _comparison_table(comparisons: dict[str, Any]) -> list[str]:
 
 
 def _clone_table(groups: dict[str, Any]) -> list[str]:
-    """Each RL group's start from its clone: the step-0 evaluation against the final policy, at the end."""
+    """Each RL group's final policy against the clone it started from, in at-end success."""
     started = {name: g for name, g in groups.items() if g["clone_seeds"]}
     if not started:
         return []

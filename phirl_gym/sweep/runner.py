@@ -22,7 +22,7 @@ from typing import Any
 from phirl_gym.checkpoints import POINTER
 from phirl_gym.data import write_atomic
 from phirl_gym.errors import ConfigError
-from phirl_gym.run_files import CLONE_FILE, REWARD_FILE
+from phirl_gym.run_files import ACTOR_FILE, CLONE_FILE, REWARD_FILE
 from phirl_gym.sweep.grid import FILES_FILE, Cell, Grid
 from phirl_gym.sweep.prereg import git, preregistration
 
@@ -96,15 +96,8 @@ def prepare_datasets(grid: Grid, out: Path, say: Callable[[str], None] = print_n
 
 #: What a finished cell of a tuning or test grid keeps beside its results (the rest is deleted, so the
 #: folder can be committed): the reward net, and for a test cell the actor ``phirl evaluate`` replays.
-_KEPT_WEIGHTS = {"tune": ("reward.safetensors",), "test": ("reward.safetensors", "actor.safetensors")}
-_WEIGHTS = (
-    "policy.zip",
-    "policy_best.zip",
-    "trainer.safetensors",
-    "actor.safetensors",
-    "reward.safetensors",
-    CLONE_FILE,
-)
+_KEPT_WEIGHTS = {"tune": (REWARD_FILE,), "test": (REWARD_FILE, ACTOR_FILE)}
+_WEIGHTS = ("policy.zip", "policy_best.zip", "trainer.safetensors", ACTOR_FILE, REWARD_FILE, CLONE_FILE)
 
 
 def run_cell(

@@ -176,6 +176,7 @@ def _clone_group(seeds: list[dict[str, Any]]) -> dict[str, Any]:
         "clone_at_end": _mean([s["clone_at_end"] for s in started]),
         "from_clone": _mean(gains),
         "from_clone_ci95": bootstrap_ci(gains),
+        # the rates are multiples of 1/episodes: a tolerance of rounding, so 2 of 50 below counts as not below
         "seeds_not_below_clone": sum(g >= -CLONE_TOLERANCE - 1e-9 for g in gains),
         "seeds_holding_best": sum(bool(s["holds_best"]) for s in started),
     }
