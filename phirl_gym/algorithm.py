@@ -81,7 +81,7 @@ class PHIRL(_DemoSide):
             trainer.add_annotated_demos(online, online=True)
         if fresh and config.demos.shape_warmup > 0 and config.method == "phirl":  # others: for a ranking
             trainer.warm_up(config.demos.shape_warmup)
-        return cls(config, demos, cloned_demos(config, run_dir, demos, trainer, fresh, load), trainer)
+        return cls(config, demos, cloned_demos(config, run_dir, demos, trainer, fresh), trainer)
 
     def reward_env(self, venv: VecEnv) -> PHIRLVecReward:
         """``venv`` paying the run's reward (``RunConfig.reward.kind``) of the live trainer."""
@@ -120,7 +120,7 @@ class EnvReward(_DemoSide):
             ConfigError: A resumed run's ``bc_demos.json`` is missing or unreadable.
         """
         demos = load_run_demos(config, None)
-        return cls(config, demos, cloned_demos(config, run_dir, demos, None, fresh, demo_load_kwargs(config)))
+        return cls(config, demos, cloned_demos(config, run_dir, demos, None, fresh))
 
     def reward_env(self, venv: VecEnv) -> RecordingVecEnv:
         """``venv``, its steps recorded; it pays the env's own reward."""

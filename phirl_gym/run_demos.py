@@ -106,16 +106,19 @@ def cloned_demos(
     demos: Demonstrations,
     trainer: Trainer | None,
     fresh: bool,
-    load: dict[str, Any],
 ) -> ExpertData:
     """The transitions BC clones and keeps: every demo's, or those ``bc_demos`` chooses.
+
+    The clone reads the demos as recorded, whatever the run's episodes: a successful demo's last state
+    held to the horizon (``hold_success``) is the discriminator's and the replay buffer's, not the
+    clone's. So every method's clone of a seed is the BC baseline's clone of it.
 
     A fresh run chooses them (a ranked clone with PHIRL's warmed-up reward: the run's own ``trainer``
     for PHIRL, one warmed up for it alone otherwise) and writes the choice to ``bc_demos.json``; a
     resumed one reads it back from there, since its trainer has moved on since.
     """
     if config.demos.bc_demos == "all":
-        return demos.expert
+        return ExpertData.from_dataset(demos.dataset, demos.obs_keys)
     path = run_dir / BC_DEMOS_FILE
     if fresh:
         ranking = _demo_ranking(config, demos, trainer)
@@ -130,7 +133,7 @@ def cloned_demos(
         kept = _read_kept(path, demos)
     names = set(kept)
     subset = dataclasses.replace(demos.dataset, demos=[d for d in demos.dataset.demos if d.name in names])
-    return ExpertData.from_dataset(subset, demos.obs_keys, **load)
+    return ExpertData.from_dataset(subset, demos.obs_keys)
 
 
 def _demo_ranking(

@@ -224,7 +224,7 @@ def _train_bc(config: RunConfig, run_dir: Path) -> None:
     the seed would keep, ranked by the same warmed-up reward.
     """
     demos = load_demonstrations(config.env_id, config.data.dataset, None, config.data.filter_key)
-    cloned = cloned_demos(config, run_dir, demos, None, fresh=True, load={})
+    cloned = cloned_demos(config, run_dir, demos, None, fresh=True)
     env = make_eval_env(config)
     model = DemoSAC("MlpPolicy", env, seed=config.seed, **config.algo_kwargs)
     start = time.perf_counter()

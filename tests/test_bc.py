@@ -235,12 +235,11 @@ def test_bc_keep_clones_the_best_ranked_demos_and_a_resume_reads_its_choice_back
 
     dataset = load_demonstrations("phirl_gym/PointLift-v0", data).dataset
     states = {d.name: dataset.flat_obs(d, dataset.obs_keys) for d in dataset.demos}
-    ends = {d.name: dataset.flat_next_obs(d, dataset.obs_keys)[-1:] for d in dataset.demos}  # held states
     (tmp_path / "fresh").mkdir()
     built = _build(resolve(RunConfig.from_dict(fields)), tmp_path / "fresh", None)
     cloned = built.stateful["bc"].batches.obs.numpy()
-    kept_rows = np.concatenate([np.concatenate([states[n], ends[n]]) for n in chosen["kept"]])
-    assert all((kept_rows == row).all(1).any() for row in cloned[:: max(1, len(cloned) // 50)])
+    kept_rows = np.concatenate([states[n] for n in chosen["kept"]])
+    assert all((kept_rows == row).all(1).any() for row in cloned)  # recorded states only, none held
     dropped = [states[row["demo"]][0] for row in chosen["ranking"][6:]]
     assert not any((cloned == first).all(1).any() for first in dropped)
     built.env.close()
@@ -253,6 +252,24 @@ def test_bc_keep_clones_the_best_ranked_demos_and_a_resume_reads_its_choice_back
     (run / "bc_demos.json").write_text(json.dumps(chosen))
     train(RunConfig.from_dict(fields), run, resume=True, progress=False)
     assert json.loads((run / "bc_demos.json").read_text()) == chosen
+
+
+def test_a_whole_horizon_run_clones_the_demos_as_recorded_and_holds_their_ends_in_the_buffer_only(
+    tiny_data, tmp_path
+):
+    from phirl_gym.expert import load_demonstrations
+    from phirl_gym.settings import RunConfig
+    from phirl_gym.train import _build, resolve
+
+    data, _ = tiny_data
+    fields = {"env": "pointlift", "dataset": str(data), "method": "airl", "terminate_on_success": False}
+    config = resolve(RunConfig.from_dict({**fields, "bc_steps": 50, "bc_weight": 1.0}))
+    assert config.data.hold_success
+    built = _build(config, tmp_path, None)
+    recorded = load_demonstrations("phirl_gym/PointLift-v0", data).expert
+    np.testing.assert_array_equal(built.stateful["bc"].batches.obs.numpy(), recorded.obs)
+    assert built.model.replay_buffer.expert_rows > len(recorded.obs)  # the held ends are the buffer's
+    built.env.close()
 
 
 def test_bc_of_the_ranked_demos_clones_those_phirl_s_run_of_the_seed_clones(tiny_data, tmp_path):
