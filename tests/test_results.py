@@ -231,3 +231,29 @@ def test_each_test_grid_draft_is_a_valid_test_grid_once_its_winners_are_written(
     rows = [line.split()[1] for line in draft.read_text().splitlines() if line.startswith("#@ ")]
     assert rows and set(rows) <= set(grid.variants)
     assert all(grid.variants[row]["winner"] in winners for row in rows)
+
+
+README = RESULTS.parent / "README.md"
+
+
+def _readme_rows() -> dict[str, list[str]]:
+    """The README's headline table: each row's cells, keyed by the test row it names (`` `bc_ranked` ``)."""
+    rows = {}
+    for line in README.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 5 and cells[1].startswith("`") and cells[1].endswith("`"):
+            rows[cells[1].strip("`")] = cells[2:]
+    return rows
+
+
+def test_the_readme_headline_table_is_the_lift_mh_test_report():
+    """Every figure of the README's table is the committed test report's, rounded as shown."""
+    groups = json.loads((BENCHMARK / "lift_mh/test/report.json").read_text())["groups"]
+    rows = _readme_rows()
+    assert sorted(rows) == sorted(key.split("/")[1] for key in groups)  # every row, none twice
+    for key, group in groups.items():
+        ci = group["ci95"]
+        fig = [("success_at_end", ".2f"), ("final_success", ".2f"), ("env_reward", ".0f")]
+        want = [f"{group[f]:{spec}} [{ci[f][0]:{spec}}, {ci[f][1]:{spec}}]" for f, spec in fig]
+        want[0] = "**{}** {}".format(*want[0].split(" ", 1))
+        assert rows[key.split("/")[1]] == want, key
