@@ -70,8 +70,7 @@ class PHIRL(_DemoSide):
             ConfigError: A resumed run's ``bc_demos.json`` is missing or unreadable.
         """
         demos = load_run_demos(config, config.data.annotations if config.method == "phirl" else None)
-        load = demo_load_kwargs(config)
-        online = _online_demos(config, demos, **load)
+        online = _online_demos(config, demos, **demo_load_kwargs(config))
         fresh = saved_trainer is None
         trainer = _new_trainer(config, demos) if saved_trainer is None else Trainer.load(saved_trainer)
         if config.reward.kind == "f_neg_top":
